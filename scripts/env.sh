@@ -106,8 +106,8 @@ _ilc_setup() {
     fi
     # shellcheck disable=SC1091
     . "$ws/install/setup.bash" || { _ilc_fail "sourcing $ws/install/setup.bash failed"; return 1; }
-    python -c 'import rclpy, rig_msgs.msg, ilc_drivefile, rig_sim' 2>/dev/null ||
-        { _ilc_fail "the workspace is built but rclpy/rig_msgs/ilc_drivefile/rig_sim do not import"; return 1; }
+    python -c 'import rclpy, rig_msgs.msg, rig_contract.convert, ilc_drivefile, rig_sim' 2>/dev/null ||
+        { _ilc_fail "the workspace is built but rclpy/rig_msgs/rig_contract/ilc_drivefile/rig_sim do not import"; return 1; }
     return 0
 }
 
