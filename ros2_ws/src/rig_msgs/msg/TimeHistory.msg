@@ -15,6 +15,8 @@ uint8 KIND_TARGET = 2
 
 std_msgs/Header header      # stamp: when the record was made; frame_id unused
 string id                   # unique id; a response carries the id of the drive that produced it
+string rig_name             # drives: the rig this drive is for (a rig ignores drives addressed to another);
+                            # responses: the rig that played it; targets: empty
 uint8 kind                  # KIND_*
 uint8 purpose               # PURPOSE_*
 int32 iteration             # ILC iteration index k this record belongs to (-1 if none)
