@@ -51,11 +51,12 @@ def channels_array(channels: Sequence[Any]) -> np.ndarray:
 
 
 def time_history_msg(data: np.ndarray, *, sample_rate: float, names: Sequence[str], units: Sequence[str],
-                     kind: str, purpose: str = "", iteration: int = -1, record_id: str = "",
+                     kind: str, purpose: str = "", iteration: int = -1, record_id: str = "", rig_name: str = "",
                      header: Optional[Header] = None) -> TimeHistory:
     """samples x channels -> ``rig_msgs/TimeHistory``; ``kind`` and ``purpose`` by name
-    (:data:`.codes.KIND_CODES`, :data:`.codes.PURPOSE_CODES`; an empty purpose is unspecified)."""
-    return TimeHistory(header=header or Header(), id=str(record_id), kind=KIND_CODES[kind],
+    (:data:`.codes.KIND_CODES`, :data:`.codes.PURPOSE_CODES`; an empty purpose is unspecified).
+    ``rig_name``: for a drive, the rig it is addressed to; for a response, the rig that played it."""
+    return TimeHistory(header=header or Header(), id=str(record_id), rig_name=str(rig_name), kind=KIND_CODES[kind],
                        purpose=PURPOSE_CODES[purpose or "unspecified"], iteration=int(iteration),
                        sample_rate=float(sample_rate), channels=channels_msg(names, units, data))
 
