@@ -27,8 +27,8 @@ def test_bare_rig_protocol_and_identification_rms():
     target = road_like_target(seconds=8.0)
     with pytest.raises(CampaignError, match="identification_rms"):
         run_campaign(rig, target, CampaignConfig(identification_s=16.0))
-    res = run_campaign(rig, target, CampaignConfig(identification_s=16.0, identification_rms=[2000, 2000, 20],
-                                                   gain=1.0, max_iterations=3))
+    res = run_campaign(rig, target, CampaignConfig(method="classical", identification_s=16.0,
+                                                   identification_rms=[2000, 2000, 20], gain=1.0, max_iterations=3))
     assert res.converged, res.stop_reason
     assert rig.calls == res.total_playouts + 1
     lead = int(res.config.lead_s * rig.sample_rate)
@@ -38,7 +38,8 @@ def test_bare_rig_protocol_and_identification_rms():
 
 def test_classical_gain_half_halves_the_error_on_a_linear_rig():
     res = run_campaign(benign_linear_rig(), road_like_target(seconds=8.0),
-                       CampaignConfig(identification_s=32.0, gain=0.5, max_iterations=4, tolerance_pct=1e-3))
+                       CampaignConfig(method="classical", identification_s=32.0, gain=0.5, max_iterations=4,
+                                      tolerance_pct=1e-3))
     e = np.array([r.max_rms_error_pct for r in res.iterations])
     ratios = e[1:] / e[:-1]
     assert np.all(np.abs(ratios - 0.5) < 0.03), ratios
@@ -64,4 +65,4 @@ def test_bad_target_and_config_are_rejected_in_one_line():
     with pytest.raises(CampaignError, match="target: contains NaN"):
         run_campaign(rig, bad)
     with pytest.raises(CampaignError, match="method"):
-        run_campaign(rig, road_like_target(seconds=4.0), CampaignConfig(method="newton"))
+        CampaignConfig(method="newton")

@@ -89,8 +89,9 @@ def test_iterate_against_rig_sim_in_another_process(tmp_path: Path):
 def _one_line_error(out: subprocess.CompletedProcess) -> str:
     text = out.stdout + out.stderr
     assert "Traceback" not in text, text
-    errors = [ln for ln in out.stdout.splitlines() if "error:" in ln]
-    assert len(errors) == 1, out.stdout
+    errors = [ln for ln in out.stderr.splitlines() if "error:" in ln]
+    assert len(errors) == 1, text
+    assert "error:" not in out.stdout, out.stdout
     return errors[0]
 
 
@@ -154,5 +155,5 @@ def test_rig_sim_bad_parameter_gives_one_line_error(param, word):
     assert out.returncode == 2
     text = out.stdout + out.stderr
     assert "Traceback" not in text
-    errors = [ln for ln in out.stdout.splitlines() if "error:" in ln]
+    errors = [ln for ln in text.splitlines() if "error:" in ln]
     assert len(errors) == 1 and f"parameter {word}" in errors[0], text

@@ -32,9 +32,10 @@ def test_iterate_refuses_the_bad_target(harness, tmp_path, name, content, field)
         Parameter("target_file", value=str(path)), Parameter("output_dir", value=str(out_dir)),
         Parameter("rig_timeout_s", value=0.1)])
     try:
-        out = io.StringIO()
-        assert run_iterate(node, out) == EXIT_BAD_INPUT
-        lines = out.getvalue().splitlines()
+        out, err = io.StringIO(), io.StringIO()
+        assert run_iterate(node, out, err=err) == EXIT_BAD_INPUT
+        assert out.getvalue() == ""
+        lines = err.getvalue().splitlines()
         assert len(lines) == 1, lines
         assert lines[0].startswith(f"iterate: error: {path}: {field}"), lines[0]
         assert not out_dir.exists()

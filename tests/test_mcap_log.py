@@ -23,7 +23,9 @@ DELIM = "=" * 80
 
 def _small_config(**kw):
     from ilc_drivefile.core.campaign import CampaignConfig
-    base = dict(method="qnilc", identification_s=16.0, nfft=256, max_iterations=2, tolerance_pct=1e-3)
+    from ilc_drivefile.core.campaign import QnilcOptions
+    base = dict(method="qnilc", qnilc=QnilcOptions(), identification_s=16.0, nfft=256, max_iterations=2,
+                tolerance_pct=1e-3)
     base.update(kw)
     return CampaignConfig(**base)
 
@@ -47,6 +49,9 @@ class Recorder:
 
     def iteration_done(self, rec, converged):
         self.records.append(rec)
+
+    def checkpoint(self, state):
+        pass
 
 
 class FanOut:
@@ -309,6 +314,7 @@ CHILD = textwrap.dedent("""
         def playout_started(self, *a): pass
         def identification_done(self, *a): pass
         def iteration_done(self, *a): pass
+        def checkpoint(self, *a): pass
         def playout_done(self, p):
             print("PLAYOUT", p.purpose, p.iteration, flush=True)
 
@@ -418,8 +424,8 @@ def test_attach_campaign_record_over_ros_logs_the_wire_and_an_interlock(ros, tmp
     info = ilc.rig.wait_for_rig(10.0)
     th = TimeHistory(data=target, sample_rate=info.sample_rate, channel_names=tuple(info.response_channels),
                      units=tuple(info.response_units))
-    cfg = ilc.settings.config
-    cfg.method, cfg.identification_s, cfg.identification_level, cfg.nfft = "classical", 16.0, 0.005, 256
+    from dataclasses import replace
+    cfg = replace(ilc.settings.config, method="classical", identification_s=16.0, identification_level=0.005, nfft=256)
     out = io.StringIO()
     observers, finish = attach_campaign_record(ilc, tmp_path, th, info, ilc.settings, out=out)
     result = run_campaign(ilc.rig, target, cfg, FanOut(*observers))

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import road_like_target
-from ilc_drivefile.core.campaign import CampaignConfig, run_campaign
+from ilc_drivefile.core.campaign import CampaignConfig, QnilcOptions, run_campaign
 from ilc_drivefile.core.ilc import (apply_gains, band_lines, broyden_update, exact_line_search_gain,
                                     gains_from_pair, optimal_gain, search_direction)
 from rig_sim.core.published import benign_linear_rig
@@ -97,8 +97,8 @@ def test_error_never_increases_between_accepted_iterations_on_a_linear_plant(var
     rig = benign_linear_rig(noise_pct=0.01, seed=4)
     target = road_like_target(seconds=8.0)
     cfg = CampaignConfig(method="qnilc", identification_s=16.0, nfft=256, tolerance_pct=1e-3,
-                         max_iterations=4, **variant)
-    res = run_campaign(rig, target, cfg)
+                         max_iterations=4, qnilc=QnilcOptions(**variant))
+    res = run_campaign(rig, target, cfg, keep_histories=True)
     assert not res.failed, res.stop_reason
     w = 1.0 / np.sqrt(np.mean(target ** 2, axis=0))
     total = [np.sum(((target - r.response) * w) ** 2) for r in res.iterations if r.accepted]

@@ -7,9 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ilc_drivefile.core.campaign import QNILC_VARIANTS, CampaignConfig, run_campaign
-from ilc_drivefile.core.frf import h1_frf
-from ilc_drivefile.core.signals import white_pink_noise
+from ilc_drivefile.core.campaign import QNILC_PRESETS, CampaignConfig, identify, run_campaign
 from ilc_drivefile.core.targets import default_target
 from rig_sim.core.registry import DEFAULT_RIG, make_rig
 
@@ -19,11 +17,7 @@ def shared():
     target = default_target()
     rig = make_rig(DEFAULT_RIG, seed=0)
     cfg = CampaignConfig(method="qnilc", max_iterations=8)
-    n = int(cfg.identification_s * rig.sample_rate)
-    noise = white_pink_noise(n, 3, rig.sample_rate, f_min=cfg.band[0], f_corner=cfg.f_corner, f_max=cfg.band[1],
-                             rms=cfg.identification_level * rig.drive_limits, rng=np.random.default_rng(0))
-    est = h1_frf(noise, rig.play(noise), rig.sample_rate, nfft=cfg.nfft)
-    return target, cfg, est
+    return target, cfg, identify(rig, cfg)
 
 
 def _total(target, response):
@@ -35,9 +29,9 @@ def _total(target, response):
 def test_safeguard_keeps_the_error_monotonic_on_the_nonlinear_rig(shared, variant):
     target, cfg, est = shared
     res = run_campaign(make_rig(DEFAULT_RIG, seed=1), target.data,
-                       replace(cfg, **QNILC_VARIANTS[variant]), estimate=est)
+                       replace(cfg, qnilc=QNILC_PRESETS[variant]), estimate=est, keep_histories=True)
     assert not res.failed, res.stop_reason
-    totals = [_total(target.data, r.response) for r in res.iterations if r.accepted]
+    totals = [_total(target.data, r.response) for r in res.iterations]
     assert len(totals) >= 3
     assert all(b <= a for a, b in zip(totals, totals[1:])), totals
 
@@ -64,8 +58,9 @@ class MisleadingEstimates:
 @pytest.mark.parametrize("safeguard", [True, False])
 def test_the_safeguard_rejects_steps_that_increase_the_error(shared, safeguard):
     target, cfg, est = shared
-    cfg = replace(cfg, **QNILC_VARIANTS["safe"], safeguard=safeguard, max_gain=4.0, max_iterations=5)
-    res = run_campaign(MisleadingEstimates(make_rig(DEFAULT_RIG, seed=1)), target.data, cfg, estimate=est)
+    cfg = replace(cfg, qnilc=replace(QNILC_PRESETS["safe"], safeguard=safeguard, max_gain=4.0), max_iterations=5)
+    res = run_campaign(MisleadingEstimates(make_rig(DEFAULT_RIG, seed=1)), target.data, cfg, estimate=est,
+                       keep_histories=True)
     totals = [_total(target.data, r.response) for r in res.iterations]
     increases = sum(b > a for a, b in zip(totals, totals[1:]))
     if safeguard:
@@ -79,7 +74,7 @@ def test_the_safeguard_rejects_steps_that_increase_the_error(shared, safeguard):
 @pytest.mark.parametrize("variant", ["adaptive", "fast"])
 def test_fast_variants_reach_tolerance_within_five_iterations(shared, variant):
     target, cfg, est = shared
-    res = run_campaign(make_rig(DEFAULT_RIG, seed=1), target.data, replace(cfg, **QNILC_VARIANTS[variant]),
+    res = run_campaign(make_rig(DEFAULT_RIG, seed=1), target.data, replace(cfg, qnilc=QNILC_PRESETS[variant]),
                        estimate=est)
     assert res.converged, [r.rms_error_pct.round(2).tolist() for r in res.iterations]
     assert res.iterations[-1].iteration <= 5

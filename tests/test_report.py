@@ -63,9 +63,10 @@ def test_report_states_the_errors_and_the_damage(finished):
 
 
 def test_report_of_a_campaign_that_failed_before_any_iteration(tmp_path):
-    from ilc_drivefile.core.campaign import CampaignConfig, CampaignResult
+    from ilc_drivefile.core.campaign import CampaignConfig, CampaignResult, Failure
     from ilc_drivefile.report import write_report
-    res = CampaignResult(config=CampaignConfig(), sample_rate=256.0, failed=True, stop_reason="RigError: no rig")
+    res = CampaignResult(config=CampaignConfig(), sample_rate=256.0, failure=Failure("rig", "RigError: no rig"),
+                         stop_reason="RigError: no rig")
     out = write_report(tmp_path, res, road_like_target(2.0), 256.0, ["a", "b", "c"], ["N"] * 3, ["u"] * 3, ["N"] * 3)
     assert out["report"]["figures"] == {} and out["report"]["notes"]
     assert "no rig" in (tmp_path / "report.md").read_text()

@@ -1,10 +1,11 @@
 """rig_sim and the ILC node in one process on one rclpy executor (no launch)."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-
 
 
 def test_classical_gain_half_lowers_every_channel_monotonically(ros):
@@ -20,8 +21,7 @@ def test_classical_gain_half_lowers_every_channel_monotonically(ros):
     info = ilc.rig.wait_for_rig(10.0)
     assert info.response_channels == rig_node.model.response_channels
     target = default_target()
-    cfg = ilc.settings.config
-    cfg.tolerance_pct = 1e-6            # do not stop early: five iterations are checked
+    cfg = replace(ilc.settings.config, tolerance_pct=1e-6)   # do not stop early: five iterations are checked
     result = run_campaign(ilc.rig, target.data, cfg)
     assert not result.failed, result.stop_reason
     errors = np.array([r.rms_error_pct for r in result.iterations])
@@ -120,3 +120,54 @@ def test_run_iterate_publishes_target_and_reports_and_writes_the_run(ros, tmp_pa
     last = read_time_history(tmp_path / "latest" / f"drive_k{summary['iterations'][-1]['k']:02d}.csv")
     np.testing.assert_allclose(final.data, last.data, rtol=1e-6, atol=1e-6 * np.abs(last.data).max())
     assert final.channel_names == ("drive_Fx", "drive_Fy", "drive_Z") and final.units == ("N", "N", "mm")
+
+
+class InProcessRig:
+    """Stands in for the node's ROS rig client: a linear model whose ``nan_at``-th playout
+    returns NaN (a transducer gone bad), so iterate's handling of it is seen without DDS."""
+
+    def __init__(self, nan_at: int) -> None:
+        from ilc_drivefile.ros_rig import RigInfo
+        from rig_sim.core.published import benign_linear_rig
+        self.model = benign_linear_rig()
+        m = self.model
+        self.info = RigInfo(name="inprocess", sample_rate=m.sample_rate, drive_channels=m.drive_channels,
+                            drive_units=m.drive_units, response_channels=m.response_channels,
+                            response_units=m.response_units, drive_limits=m.drive_limits,
+                            response_limits=m.response_limits)
+        self.sample_rate, self.drive_channels, self.drive_limits = m.sample_rate, m.drive_channels, m.drive_limits
+        self.name, self.last_drive_id, self.on_result = "inprocess", "", None
+        self.calls, self.nan_at = 0, nan_at
+
+    def wait_for_rig(self, timeout_s):
+        return self.info
+
+    def play(self, drive, purpose="", iteration=-1):
+        self.calls += 1
+        y = self.model.play(drive)
+        if self.calls == self.nan_at:
+            y[len(y) // 2, 2] = np.nan
+        return y
+
+
+def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, tmp_path):
+    import io
+    import json
+
+    from ilc_drivefile.iterate import ExitCode, run_iterate
+    from ilc_drivefile.node import IlcNode
+
+    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("identification_s", value=32.0),
+        Parameter("method", value="classical"), Parameter("tolerance_pct", value=1e-4)]))
+    ilc.rig = InProcessRig(nan_at=4)          # identification, k=0, k=1, then NaN at k=2
+    out, err = io.StringIO(), io.StringIO()
+    assert run_iterate(ilc, out, err=err) == ExitCode.RIG
+    lines = err.getvalue().splitlines()
+    assert len(lines) == 1 and "non-finite" in lines[0] and "2 completed iterations kept" in lines[0], lines
+    run = tmp_path / "latest"
+    summary = json.loads((run / "summary.json").read_text())
+    assert [it["k"] for it in summary["iterations"]] == [0, 1]
+    assert summary["failed"] and summary["failure"]["kind"] == "rig"
+    assert (run / "drive_final.rsp").is_file() and (run / "report.md").is_file()
+    assert "Traceback" not in out.getvalue() + err.getvalue()

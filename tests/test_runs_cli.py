@@ -16,21 +16,23 @@ def outdir(tmp_path_factory):
     """An output directory with a finished run and a run whose record was cut short (crash)."""
     from ilc_drivefile.core.campaign import CampaignConfig, run_campaign
     from ilc_drivefile.mcap_log import McapCampaignLogger
-    from ilc_drivefile.rundir import make_run_dir, summary_dict, write_json_atomic
+    from ilc_drivefile.rundir import RunDirectory
+    from ilc_drivefile.summary import summary_dict
     from rig_sim.core.published import benign_linear_rig
 
     root = tmp_path_factory.mktemp("runs")
     rig = benign_linear_rig()
     target = road_like_target(4.0)
-    run = make_run_dir(root)
+    run_dir = RunDirectory.create(root)
+    run = run_dir.path
     lg = McapCampaignLogger(run / "campaign.mcap", campaign_id="feed", channel_names=rig.response_channels,
                             units=rig.response_units, drive_channels=rig.drive_channels,
                             drive_units=rig.drive_units, sample_rate=rig.sample_rate, target=target,
                             parameters={"method": "classical"}, method="classical", tolerance_pct=1.0)
     cfg = CampaignConfig(method="classical", identification_s=16.0, nfft=256, max_iterations=2)
-    result = run_campaign(rig, target, cfg, lg)
+    result = run_campaign(rig, target, cfg, lg, keep_histories=True)
     lg.close(result)
-    write_json_atomic(run / "summary.json", summary_dict(result, rig="linear", channel_names=rig.response_channels,
+    run_dir.write_json("summary.json", summary_dict(result, rig="linear", channel_names=rig.response_channels,
                                                          parameters={"method": "classical"}, target_source="test"))
     crashed = root / "20000101-000000"
     crashed.mkdir()

@@ -1,187 +1,179 @@
 """``ros2 run ilc_drivefile iterate``: develop a drive file on a rig reached over ROS 2.
 
-Identifies the rig (white-pink noise, H1), plays the initial 10 % drive, iterates
-(classical ILC or QNILC) until every channel's relative RMS error is below the tolerance
-or the iteration limit, printing one line per iteration, and writes the run directory
-``<output_dir>/<stamp>/`` (``latest`` points at it) with ``summary.json`` and the final drive.
-
-Exit status: 0 converged; 1 not converged within max_iterations; 2 bad input or
-parameter; 3 the rig is missing, timed out, tripped or rejected a drive.
+Composes the pieces in data-flow order: parameters (checked) -> target (read, matched to the
+rig) -> the campaign runner (checked against the rig before anything is played) -> the run
+directory (made only then) with its record -> the campaign -> the outputs, final drive first
+and ``summary.json`` last. Exit status: see :class:`ExitCode` (README: "Exit status").
 """
 from __future__ import annotations
 
 import sys
 import threading
-from pathlib import Path
-from typing import Optional, TextIO
+from enum import IntEnum
+from typing import Any, Optional, TextIO
 
-import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from .core.campaign import CampaignError, IterationRecord, Observer, Playout, run_campaign
-from .core.frf import FrfEstimate
+from .console import ConsoleObserver
+from .core.atomic import OutputError
+from .core.campaign import CampaignError, CampaignResult, CampaignRunner, IterationRecord, Observer, Observers
+from .core.files import check_against_rig, read_time_history
 from .core.records import InputError, TimeHistory
+from .core.targets import default_target
 from .node import IlcNode, ReportPublisher
-from .ros_rig import RigError
-from .rundir import make_run_dir, summary_dict, write_json_atomic
-
-EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_RIG = 0, 1, 2, 3
-
-
-class Observers(Observer):
-    """Fan-out of the campaign hooks to several observers."""
-
-    def __init__(self, *observers: Observer) -> None:
-        self.observers = [o for o in observers if o is not None]
-
-    def playout_started(self, purpose, iteration, drive):
-        for o in self.observers:
-            o.playout_started(purpose, iteration, drive)
-
-    def playout_done(self, playout):
-        for o in self.observers:
-            o.playout_done(playout)
-
-    def identification_done(self, estimate):
-        for o in self.observers:
-            o.identification_done(estimate)
-
-    def iteration_done(self, record, converged):
-        for o in self.observers:
-            o.iteration_done(record, converged)
-
-    def playout_rejected(self, playout):
-        for o in self.observers:
-            o.playout_rejected(playout)
+from .parameters import IterateSettings, ParameterError, check_for_rig
+from .recording import CampaignRecording
+from .ros_rig import RigError, RigInfo
+from .rundir import LAYOUT, RunDirectory, check_output_dir
+from .summary import summary_dict
+from .mcap_log import foxglove_layout
+from .report import write_report
 
 
-class ConsoleObserver(Observer):
-    """One line per iteration with every channel's relative RMS error."""
+class ExitCode(IntEnum):
+    """The exit status of ``iterate`` (and the README's table)."""
 
-    def __init__(self, channel_names: list[str], band: tuple[float, float], out: TextIO) -> None:
-        self.names = channel_names
-        self.band = band
-        self.out = out
+    CONVERGED = 0
+    NOT_CONVERGED = 1
+    BAD_INPUT = 2          # a bad input file or parameter
+    RIG = 3                # the rig is missing, dead, tripped, refused a drive or returned garbage
+    OUTPUT = 4             # an output could not be written
+    SIGINT = 130
+    SIGTERM = 143
 
-    def _print(self, text: str) -> None:
-        print(text, file=self.out, flush=True)
 
-    def playout_done(self, playout: Playout) -> None:
-        if playout.purpose == "identification":
-            self._print(f"identification: played {playout.drive.shape[0]} samples of white-pink noise "
-                        f"in {playout.seconds:.1f} s")
+EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_RIG, EXIT_OUTPUT = 0, 1, 2, 3, 4
+_FAILURE_EXIT = {"rig": ExitCode.RIG, "output": ExitCode.OUTPUT, "stopped": ExitCode.SIGINT}
 
-    def identification_done(self, estimate: FrfEstimate) -> None:
-        inband = (estimate.freqs >= self.band[0]) & (estimate.freqs <= self.band[1])
-        coh = estimate.coherence[inband]
-        self._print(f"identification: H1 FRF {estimate.frf.shape[1]}x{estimate.frf.shape[2]}, "
-                    f"{estimate.averages} averages, coherence in band min {coh.min():.3f} mean {coh.mean():.3f}")
+
+def error(err: TextIO, message: Any) -> None:
+    """The one line on stderr that says why iterate stops."""
+    print(f"iterate: error: {message}", file=err, flush=True)
+
+
+def load_target(settings: IterateSettings) -> TimeHistory:
+    """The target file of the settings (RPC III or CSV), or the embedded default when empty."""
+    if not settings.target_file:
+        return default_target()
+    return read_time_history(settings.target_file, settings.sample_rate or None)
+
+
+class IterationDrives(Observer):
+    """Writes every accepted iteration's drive into the run directory as it comes."""
+
+    def __init__(self, run: RunDirectory, info: RigInfo) -> None:
+        self.run = run
+        self.info = info
 
     def iteration_done(self, record: IterationRecord, converged: bool) -> None:
-        errs = "  ".join(f"{n} {v:7.2f}" for n, v in zip(self.names, record.rms_error_pct))
-        gain = "   -  " if not np.isfinite(record.gain) else f"{record.gain:6.3f}"
-        total = sum(v for k, v in record.playouts.items() if k != "identification")
-        self._print(f"k={record.iteration:3d}  gain {gain}  rms error %  {errs}   playouts {total}"
-                    + ("  converged" if converged else ""))
+        if record.drive is not None:
+            self.run.write_drive(f"drive_k{record.iteration:02d}", drive_history(record.drive, self.info, "drive"))
 
 
-def load_target(path: str) -> TimeHistory:
-    """The target from ``path`` (RPC III or CSV), or the embedded default when empty."""
-    if not path:
-        from .core.targets import default_target
-        return default_target()
-    from .core.files import read_time_history
-    return read_time_history(path)
+def drive_history(data, info: RigInfo, source: str) -> TimeHistory:
+    return TimeHistory(data=data, sample_rate=info.sample_rate, channel_names=tuple(info.drive_channels),
+                       units=tuple(info.drive_units), source=source)
 
 
-def match_to_rig(target: TimeHistory, names: list[str], sample_rate: float, channel_map: str) -> TimeHistory:
-    """Reorder the target's channels to the rig's response channels; InputError on mismatch."""
-    mapping = None
-    if channel_map:
-        mapping = {}
-        for item in channel_map.split(","):
-            if "=" not in item:
-                raise InputError("parameter channel_map", "channel_map", f"expected 'target=rig', got {item!r}")
-            a, b = item.split("=", 1)
-            mapping[a.strip()] = b.strip()
-    from .core.files import check_against_rig
-    return check_against_rig(target, names, sample_rate, mapping)
+def prepare(node: IlcNode, err: TextIO) -> tuple[int, Optional[tuple[TimeHistory, RigInfo, CampaignRunner]]]:
+    """Every check before anything is played or written: (exit status, what the campaign needs)."""
+    s = node.settings
+    try:
+        check_output_dir(s.output_dir)
+        target = load_target(s)
+        info = node.rig.wait_for_rig(s.rig_timeout_s)
+        target = check_against_rig(target, info.response_channels, info.sample_rate, s.channel_mapping())
+        check_for_rig(s, info.sample_rate)
+        runner = CampaignRunner(node.rig, target.data, s.config)
+    except OutputError as exc:
+        error(err, f"output_dir: {exc}")
+        return ExitCode.OUTPUT, None
+    except (InputError, ParameterError) as exc:
+        error(err, exc)
+        return ExitCode.BAD_INPUT, None
+    except CampaignError as exc:
+        error(err, f"parameter {exc}")
+        return ExitCode.BAD_INPUT, None
+    except RigError as exc:
+        error(err, exc)
+        return ExitCode.RIG, None
+    return ExitCode.CONVERGED, (target, info, runner)
 
 
-def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[Observer, ...] = ()) -> int:
+def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[Observer, ...] = (),
+                err: TextIO = sys.stderr) -> int:
     """The whole job on a node that an executor spins on another thread; returns the exit status."""
     s = node.settings
-    cfg = s.config
+    status, ready = prepare(node, err)
+    if ready is None:
+        return status
+    target, info, runner = ready
     try:
-        target = load_target(s.target_file)
-    except InputError as exc:
-        print(f"iterate: error: {exc}", file=out, flush=True)
-        return EXIT_BAD_INPUT
-    try:
-        info = node.rig.wait_for_rig(s.rig_timeout_s)
-    except RigError as exc:
-        print(f"iterate: error: {exc}", file=out, flush=True)
-        return EXIT_RIG
-    try:
-        target = match_to_rig(target, info.response_channels, info.sample_rate, s.channel_map)
-    except InputError as exc:
-        print(f"iterate: error: {exc}", file=out, flush=True)
-        return EXIT_BAD_INPUT
-
-    run_dir = make_run_dir(s.output_dir)
-    print(f"iterate: rig {info.name!r} at {info.sample_rate:g} Hz, target {target.source} "
-          f"({target.num_samples} samples x {target.num_channels}), method {cfg.method}"
-          + (f" gain {cfg.gain:g}" if cfg.method == "classical" else "") + f", output {run_dir}", file=out, flush=True)
+        run = RunDirectory.create(s.output_dir)
+        run.write_json(LAYOUT, _layout(target, info))
+    except OutputError as exc:
+        error(err, exc)
+        return ExitCode.OUTPUT
+    node.get_logger().info(f"rig {info.name!r} at {info.sample_rate:g} Hz, target {target.source} "
+                           f"({target.num_samples} samples x {target.num_channels}), method {s.config.method}"
+                           + (f" gain {s.config.gain:g}" if s.config.method == "classical" else
+                              f" variant {s.variant}") + f", output {run.path}")
     node.publish_target(target.data, target.sample_rate, list(target.channel_names), list(target.units))
-    names = list(target.channel_names)
-    from .mcap_log import attach_campaign_record
-    # the record's observers (MCAP, progress line) go first so the progress line is cleared
-    # before the per-iteration lines print
-    record_observers, finish_record = attach_campaign_record(node, run_dir, target, info, s, out=out)
-    observers = Observers(*record_observers, ConsoleObserver(names, cfg.band, out), ReportPublisher(node, names),
-                          *extra_observers)
+    recording = CampaignRecording(node, run, target, info, out=out)
+    observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out),
+                          ReportPublisher(node, list(target.channel_names)),
+                          IterationDrives(run, info) if s.save_iteration_drives else None, *extra_observers)
     try:
-        result = run_campaign(node.rig, target.data, cfg, observers)
-    except CampaignError as exc:
-        finish_record(None)
-        print(f"iterate: error: {exc}", file=out, flush=True)
-        return EXIT_BAD_INPUT
+        result = runner.run(observers)
     except BaseException:
-        finish_record(None)
+        recording.close(None)
         raise
-    record = finish_record(result)
+    return finish(node, run, recording, result, target, info, out, err)
 
-    outputs = write_outputs(run_dir, result, target, info, s)
-    write_json_atomic(run_dir / "summary.json", summary_dict(
-        result, rig=info.name, channel_names=names, target_source=target.source,
-        parameters={k: v for k, v in s.raw.items()}, extra={"outputs": outputs, "drive_channels": info.drive_channels,
-                                                             "drive_units": info.drive_units, **record}))
-    if result.failed:
-        print(f"iterate: error: campaign stopped: {result.stop_reason}; "
-              f"{len(result.iterations)} completed iterations kept in {run_dir}", file=out, flush=True)
-        return EXIT_RIG
+
+def _layout(target: TimeHistory, info: RigInfo) -> dict[str, Any]:
+    return foxglove_layout(list(target.channel_names), list(info.drive_channels))
+
+
+def finish(node: IlcNode, run: RunDirectory, recording: CampaignRecording, result: CampaignResult,
+           target: TimeHistory, info: RigInfo, out: TextIO, err: TextIO) -> int:
+    """Write the outputs (final drive first, summary last) and say how the campaign ended."""
+    extra: dict[str, Any] = {"drive_channels": info.drive_channels, "drive_units": info.drive_units}
+    try:
+        if result.final_drive is not None:
+            run.write_drive("drive_final", drive_history(result.final_drive, info, "drive_final"))
+        extra["mcap"] = recording.close(result)
+        extra.update(_report(run, result, target, info))
+        run.write_summary(summary_dict(result, rig=info.name, channel_names=list(target.channel_names),
+                                       parameters=dict(node.settings.values), target_source=target.source,
+                                       extra=extra))
+    except OutputError as exc:
+        recording.close(result)
+        run.remove_temporaries()
+        error(err, f"{exc}; the run in {run.path} is incomplete (no summary.json)")
+        return ExitCode.OUTPUT
+    if result.failure is not None:
+        error(err, f"campaign stopped: {result.stop_reason}; {len(result.iterations)} completed iterations "
+                   f"kept in {run.path}")
+        return _FAILURE_EXIT.get(result.failure.kind, ExitCode.RIG)
     print(f"iterate: {result.stop_reason}; {result.total_playouts} playouts "
-          f"(+{result.playouts['identification']} identification); outputs in {run_dir}", file=out, flush=True)
-    return EXIT_CONVERGED if result.converged else EXIT_NOT_CONVERGED
+          f"(+{result.playouts['identification']} identification); outputs in {run.path}", file=out, flush=True)
+    return ExitCode.CONVERGED if result.converged else ExitCode.NOT_CONVERGED
 
 
-def write_outputs(run_dir: Path, result, target: TimeHistory, info, settings) -> list[str]:
-    """Final drive (and, on request, every iteration's drive) as RPC III and CSV."""
-    from .core.files import write_time_history
-    written: list[str] = []
-    drives = []
-    if result.final_drive is not None:
-        drives.append(("drive_final", result.final_drive))
-    if settings.save_iteration_drives:
-        drives += [(f"drive_k{r.iteration:02d}", r.drive) for r in result.iterations]
-    for stem, data in drives:
-        th = TimeHistory(data=data, sample_rate=info.sample_rate, channel_names=tuple(info.drive_channels),
-                         units=tuple(info.drive_units), source=stem)
-        for ext in (".rsp", ".csv"):
-            write_time_history(run_dir / f"{stem}{ext}", th)
-            written.append(f"{stem}{ext}")
-    return written
+def _report(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo) -> dict[str, Any]:
+    """The report's figures and report.md; a figure that fails must not lose the run."""
+    try:
+        rep = write_report(run.path, result, target.data, info.sample_rate, list(target.channel_names),
+                           list(target.units), list(info.drive_channels), list(info.drive_units))
+    except OutputError:
+        raise
+    except Exception as exc:  # matplotlib failing on a figure
+        return {"report_error": f"{type(exc).__name__}: {exc}"}
+    report = rep.get("report", {})
+    run.outputs.extend(list(report.get("figures", {}).values()) + [report.get("markdown", "report.md")])
+    return rep
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -193,17 +185,17 @@ def main(argv: Optional[list[str]] = None) -> int:
     try:
         try:
             node = IlcNode()
-        except (CampaignError, InputError, ValueError, TypeError) as exc:
-            print(f"iterate: error: parameter {exc}", flush=True)
-            return EXIT_BAD_INPUT
+        except ParameterError as exc:
+            error(sys.stderr, exc)
+            return ExitCode.BAD_INPUT
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin = threading.Thread(target=executor.spin, name="iterate-spin", daemon=True)
         spin.start()
         return run_iterate(node)
     except KeyboardInterrupt:
-        print("iterate: interrupted", flush=True)
-        return 130
+        print("iterate: interrupted", file=sys.stderr, flush=True)
+        return ExitCode.SIGINT
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=2.0)

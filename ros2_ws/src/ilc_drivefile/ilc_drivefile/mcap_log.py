@@ -161,8 +161,8 @@ def _ros_class(type_name: str):
 
 
 def _f64(values: np.ndarray):
-    from .ros_rig import to_float64_array
-    return to_float64_array(np.ravel(values))
+    from rig_contract.convert import float64_array
+    return float64_array(values)
 
 
 # -- the logger ----------------------------------------------------------------------------
@@ -293,7 +293,7 @@ class McapCampaignLogger(Observer):
     # -- parameters, target ----------------------------------------------------------------
     def _write_parameters(self) -> None:
         from std_msgs.msg import String
-        from .ros_rig import time_history_msg
+        from rig_contract.convert import time_history_msg
         info = {
             "campaign_id": self.campaign_id, "t_start_ns": self.t_start_ns, "gap_s": self.gap_s,
             "sample_rate": self.fs, "channel_names": self.channel_names, "units": self.units,
@@ -397,7 +397,7 @@ class McapCampaignLogger(Observer):
 
     def _emit_playout(self, rec: dict[str, Any], purpose: str) -> None:
         from rig_msgs.msg import SampleFrame, TimeHistory
-        from .ros_rig import time_history_msg
+        from rig_contract.convert import time_history_msg
         t0, k, drive, response = rec["t0"], rec["iteration"], rec["drive"], rec["response"]
         n = drive.shape[0]
         did = rec["drive_id"]
@@ -618,7 +618,7 @@ def attach_campaign_record(node, run_dir, target, info, settings, *, out=None, p
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rig_msgs.msg import ForceBlock, RigStatus
     from .progress import ConsoleProgress
-    from .ros_rig import LATCHED
+    from rig_contract.qos import LATCHED
 
     run_dir = Path(run_dir)
     out = out if out is not None else sys.stdout
@@ -626,7 +626,7 @@ def attach_campaign_record(node, run_dir, target, info, settings, *, out=None, p
     logger = McapCampaignLogger(
         run_dir / MCAP_NAME, campaign_id=node.campaign_id, channel_names=list(target.channel_names),
         units=list(target.units), drive_channels=list(info.drive_channels), drive_units=list(info.drive_units),
-        sample_rate=info.sample_rate, target=target.data, parameters=dict(settings.raw),
+        sample_rate=info.sample_rate, target=target.data, parameters=dict(settings.values),
         method=cfg.method, tolerance_pct=cfg.tolerance_pct)
     write_layout(run_dir / "foxglove_layout.json", list(target.channel_names), list(info.drive_channels))
     previous = node.rig.on_result

@@ -234,7 +234,7 @@ def _markdown(result: CampaignResult, names, units, figures, final, damage, note
     cfg = result.config
     lines = ["# Drive-file campaign report", "",
              f"- method: **{cfg.method}**" + (f", gain {cfg.gain:g}" if cfg.method == "classical" else
-                                               f", step {cfg.step:g}"),
+                                               f", step {cfg.qnilc.step:g}"),
              f"- result: **{'converged' if result.converged else 'not converged'}** — {result.stop_reason}"
              + (" (the campaign failed)" if result.failed else ""),
              f"- tolerance: {cfg.tolerance_pct:g} % relative RMS error per channel (eq 39)",

@@ -1,13 +1,12 @@
-"""A rig reached over ROS 2: implements the core's ``play(drive) -> response`` with messages.
+"""A rig reached over ROS 2: the core's ``play(drive) -> response`` done with rig_msgs messages.
 
-The ILC side publishes ``rig/drive`` (rig_msgs/TimeHistory) and waits for the
-``rig/playout_result`` (rig_msgs/PlayoutResult) carrying the same id; the rig's
-``rig/status`` (rig_msgs/RigStatus) tells its channels, units, limits and sample rate.
-Any rig controller bridge that honours these three topics can be iterated on.
+The ILC side publishes ``rig/drive`` (rig_msgs/TimeHistory, addressed to the rig by
+``rig_name``) and waits for the ``rig/playout_result`` carrying the same id; the rig's
+``rig/status`` (rig_msgs/RigStatus) tells its name, channels, units, limits and sample rate.
+Any rig controller bridge that honours these topics (rig_contract.qos) can be iterated on.
 """
 from __future__ import annotations
 
-import array
 import threading
 import time
 import uuid
@@ -16,25 +15,11 @@ from typing import Callable, Optional
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rig_msgs.msg import Channel, PlayoutResult, RigStatus, TimeHistory
+from rig_contract.codes import RESULT_CODES
+from rig_contract.convert import channel_names, time_history_array, time_history_msg
+from rig_contract.qos import DRIVE_TOPIC, LATCHED, RELIABLE, RESULT_TOPIC, RESULTS, STATUS_TOPIC
+from rig_msgs.msg import PlayoutResult, RigStatus, TimeHistory
 from std_msgs.msg import Header
-
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-PURPOSE_CODES = {
-    "identification": TimeHistory.PURPOSE_IDENTIFICATION,
-    "initial": TimeHistory.PURPOSE_INITIAL,
-    "estimating": TimeHistory.PURPOSE_ESTIMATING,
-    "iteration": TimeHistory.PURPOSE_ITERATION,
-    "rejected": TimeHistory.PURPOSE_REJECTED,
-    "target": TimeHistory.PURPOSE_TARGET,
-}
 
 
 class RigError(RuntimeError):
@@ -42,40 +27,18 @@ class RigError(RuntimeError):
 
 
 class RigTripped(RigError):
+    """An interlock of the rig aborted the playout."""
+
     def __init__(self, channel: str, reason: str) -> None:
         self.channel = channel
         self.reason = reason
         super().__init__(f"rig tripped on {channel or 'an unnamed channel'}: {reason}")
 
 
-def to_float64_array(values: np.ndarray) -> array.array:
-    """numpy -> array('d') without a Python-level loop (fast for long records)."""
-    out = array.array("d")
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
-    return out
-
-
-def time_history_msg(data: np.ndarray, *, sample_rate: float, names: list[str], units: list[str],
-                     kind: int, purpose: str = "", iteration: int = -1, record_id: str = "",
-                     header: Optional[Header] = None) -> TimeHistory:
-    """samples x channels array -> rig_msgs/TimeHistory."""
-    return TimeHistory(header=header or Header(), id=record_id, kind=kind,
-                       purpose=PURPOSE_CODES.get(purpose, TimeHistory.PURPOSE_UNSPECIFIED),
-                       iteration=int(iteration), sample_rate=float(sample_rate),
-                       channels=[Channel(name=n, unit=u, samples=to_float64_array(data[:, i]))
-                                 for i, (n, u) in enumerate(zip(names, units))])
-
-
-def time_history_array(msg: TimeHistory) -> np.ndarray:
-    """rig_msgs/TimeHistory -> samples x channels float64 array."""
-    if not msg.channels:
-        return np.zeros((0, 0))
-    return np.stack([np.frombuffer(c.samples, dtype=np.float64) if isinstance(c.samples, array.array)
-                     else np.asarray(c.samples, dtype=np.float64) for c in msg.channels], axis=1)
-
-
 @dataclass(frozen=True)
 class RigInfo:
+    """What the rig's status says about it."""
+
     name: str
     sample_rate: float
     drive_channels: list[str]
@@ -84,6 +47,14 @@ class RigInfo:
     response_units: list[str]
     drive_limits: np.ndarray
     response_limits: np.ndarray
+
+    @classmethod
+    def from_status(cls, st: RigStatus) -> "RigInfo":
+        return cls(name=st.rig_name, sample_rate=float(st.sample_rate), drive_channels=list(st.drive_channels),
+                   drive_units=list(st.drive_units), response_channels=list(st.response_channels),
+                   response_units=list(st.response_units),
+                   drive_limits=np.asarray(st.drive_limits, dtype=np.float64),
+                   response_limits=np.asarray(st.response_limits, dtype=np.float64))
 
 
 class RosRig:
@@ -99,9 +70,9 @@ class RosRig:
         self._results: dict[str, PlayoutResult] = {}
         self._status: Optional[RigStatus] = None
         self.info: Optional[RigInfo] = None
-        self.pub_drive = node.create_publisher(TimeHistory, "rig/drive", RELIABLE)
-        self.sub_result = node.create_subscription(PlayoutResult, "rig/playout_result", self._on_result, RESULTS)
-        self.sub_status = node.create_subscription(RigStatus, "rig/status", self._on_status, LATCHED)
+        self.pub_drive = node.create_publisher(TimeHistory, DRIVE_TOPIC, RELIABLE)
+        self.sub_result = node.create_subscription(PlayoutResult, RESULT_TOPIC, self._on_result, RESULTS)
+        self.sub_status = node.create_subscription(RigStatus, STATUS_TOPIC, self._on_status, LATCHED)
         self.campaign_tag = uuid.uuid4().hex[:8]
         self._count = 0
         self.last_drive_id = ""           # id of the last drive the rig played to completion
@@ -121,7 +92,7 @@ class RosRig:
     def status(self) -> Optional[RigStatus]:
         return self._status
 
-    # -- the Rig protocol -----------------------------------------------------------------
+    # -- connection ---------------------------------------------------------------------------
     def wait_for_rig(self, timeout_s: float) -> RigInfo:
         """Wait for the rig's status and for its drive subscription; RigError if none comes."""
         deadline = time.monotonic() + timeout_s
@@ -137,13 +108,15 @@ class RosRig:
             if time.monotonic() > deadline:
                 raise RigError(f"no rig: nobody subscribes to {self.pub_drive.topic_name} within {timeout_s:g} s")
             time.sleep(0.05)
-        self.info = RigInfo(name=st.rig_name, sample_rate=st.sample_rate,
-                            drive_channels=list(st.drive_channels), drive_units=list(st.drive_units),
-                            response_channels=list(st.response_channels), response_units=list(st.response_units),
-                            drive_limits=np.asarray(st.drive_limits, dtype=np.float64),
-                            response_limits=np.asarray(st.response_limits, dtype=np.float64))
+        self.info = RigInfo.from_status(st)
         return self.info
 
+    def _require_info(self) -> RigInfo:
+        if self.info is None:
+            raise RigError("rig not connected: call wait_for_rig first")
+        return self.info
+
+    # -- the Rig protocol of the campaign core ---------------------------------------------
     @property
     def sample_rate(self) -> float:
         return self._require_info().sample_rate
@@ -153,7 +126,7 @@ class RosRig:
         return self._require_info().drive_channels
 
     @property
-    def drive_limits(self) -> np.ndarray:
+    def drive_limits(self) -> Optional[np.ndarray]:
         lim = self._require_info().drive_limits
         return lim if lim.size else None
 
@@ -161,19 +134,15 @@ class RosRig:
     def name(self) -> str:
         return self._require_info().name
 
-    def _require_info(self) -> RigInfo:
-        if self.info is None:
-            raise RigError("rig not connected: call wait_for_rig first")
-        return self.info
-
     def play(self, drive: np.ndarray, purpose: str = "", iteration: int = -1) -> np.ndarray:
+        """Publish ``drive`` to the rig and return its response; RigError if it did not play it."""
         info = self._require_info()
         self._count += 1
         drive_id = f"{self.campaign_tag}-{self._count:04d}-{purpose or 'drive'}"
         header = Header(stamp=self.node.get_clock().now().to_msg(), frame_id=info.name)
         msg = time_history_msg(drive, sample_rate=info.sample_rate, names=info.drive_channels,
-                               units=info.drive_units, kind=TimeHistory.KIND_DRIVE, purpose=purpose,
-                               iteration=iteration, record_id=drive_id, header=header)
+                               units=info.drive_units, kind="drive", purpose=purpose, iteration=iteration,
+                               record_id=drive_id, rig_name=info.name, header=header)
         # generous timeout: the playout's own duration (real-time rigs) plus the configured margin
         timeout = self.response_timeout_s + drive.shape[0] / info.sample_rate
         result = None
@@ -189,12 +158,15 @@ class RosRig:
                            f"({self.retries + 1} attempts)")
         if self.on_result is not None:
             self.on_result(msg, result)
-        if result.result == PlayoutResult.RESULT_TRIPPED:
+        return self._response(result, drive_id, info)
+
+    def _response(self, result: PlayoutResult, drive_id: str, info: RigInfo) -> np.ndarray:
+        if result.result == RESULT_CODES["tripped"]:
             raise RigTripped(result.channel, result.reason)
-        if result.result != PlayoutResult.RESULT_COMPLETED:
+        if result.result != RESULT_CODES["completed"]:
             raise RigError(f"rig did not play drive {drive_id}: {result.reason}")
         self.last_drive_id = drive_id
-        names = [c.name for c in result.response.channels]
+        names = channel_names(result.response)
         if names != info.response_channels:
             raise RigError(f"response channels {names} differ from the rig status' {info.response_channels}")
         return time_history_array(result.response)

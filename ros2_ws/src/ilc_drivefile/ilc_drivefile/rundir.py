@@ -1,93 +1,119 @@
-"""The run directory of a campaign: ``<output_dir>/<stamp>/`` with ``latest`` pointing at it,
-and ``summary.json`` written atomically."""
+"""The run directory ``<output_dir>/<stamp>/``: the one owner of every output of a run.
+
+Files are written atomically (:mod:`ilc_drivefile.core.atomic`: temporary file, fsync,
+rename), in the order that keeps what matters: the final drive first, then the record, the
+report and the layout, and ``summary.json`` last — its presence means a complete run. The
+directory is made only when every check has passed; ``latest`` then points at it.
+"""
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
-import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
-import numpy as np
+from .core.atomic import OutputError, atomic_write_bytes, atomic_write_text
+from .core.files import write_time_history
+from .core.records import TimeHistory
+from .summary import plain
 
-from .core.campaign import PURPOSES, CampaignResult
+SUMMARY = "summary.json"
+LAYOUT = "foxglove_layout.json"
+MCAP = "campaign.mcap"
+CHECKPOINT = "checkpoint.npz"
 
 
-def make_run_dir(output_dir: str | os.PathLike) -> Path:
-    """Create ``output_dir/<UTC stamp>`` (unique) and point ``output_dir/latest`` at it."""
+def check_output_dir(output_dir: str | os.PathLike[str]) -> Path:
+    """OutputError unless ``output_dir`` is (or can be made as) a writable directory; nothing is made."""
     root = Path(output_dir)
-    root.mkdir(parents=True, exist_ok=True)
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
-    run = root / stamp
-    i = 1
-    while True:
-        try:
-            run.mkdir()
+    probe = root
+    while not probe.exists():
+        if probe.is_symlink():
+            raise OutputError(root, f"{probe} is a dangling link")
+        if probe.parent == probe:
             break
-        except FileExistsError:
-            i += 1
-            run = root / f"{stamp}-{i}"
-    latest = root / "latest"
-    tmp = root / f".latest-{os.getpid()}"
-    if tmp.is_symlink() or tmp.exists():
-        tmp.unlink()
-    tmp.symlink_to(run.name)
-    os.replace(tmp, latest)
-    return run
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputError(root, f"{probe} is not a directory", errno.ENOTDIR)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputError(root, f"{probe} is not writable", errno.EACCES)
+    return root
 
 
-def write_json_atomic(path: Path, payload: Any) -> None:
-    """Write JSON to a temporary name in the same directory, then rename."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(payload, fh, indent=2, allow_nan=False, default=_jsonable)
-        fh.write("\n")
-    os.replace(tmp, path)
+class RunDirectory:
+    """A run's directory and what has been written into it (``outputs``, in order)."""
 
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.outputs: list[str] = []
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+    @classmethod
+    def create(cls, output_dir: str | os.PathLike[str]) -> "RunDirectory":
+        """Make ``output_dir/<UTC stamp>`` (unique) and point ``output_dir/latest`` at it."""
+        root = check_output_dir(output_dir)
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+            run, i = root / stamp, 1
+            while True:
+                try:
+                    run.mkdir()
+                    break
+                except FileExistsError:
+                    i += 1
+                    run = root / f"{stamp}-{i}"
+            cls._point_latest(root, run)
+        except OSError as exc:
+            raise OutputError(root, exc.strerror or str(exc), exc.errno) from None
+        return cls(run)
 
+    @staticmethod
+    def _point_latest(root: Path, run: Path) -> None:
+        latest = root / "latest"
+        tmp = root / f".latest-{os.getpid()}"
+        if tmp.is_symlink() or tmp.exists():
+            tmp.unlink()
+        tmp.symlink_to(run.name)
+        os.replace(tmp, latest)
 
-def _num(x: float) -> float | None:
-    x = float(x)
-    return round(x, 6) if math.isfinite(x) else None
+    def file(self, name: str) -> Path:
+        return self.path / name
 
+    def _written(self, name: str) -> None:
+        if name not in self.outputs:
+            self.outputs.append(name)
 
-def summary_dict(result: CampaignResult, *, rig: str, channel_names: list[str], parameters: dict[str, Any],
-                 target_source: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The content of summary.json (see README: 'summary.json')."""
-    cfg = result.config
-    counts = {p: int(result.playouts.get(p, 0)) for p in PURPOSES}
-    first_ok = next((r.iteration for r in result.iterations if r.accepted
-                     and all(v < cfg.tolerance_pct for v in r.rms_error_pct)), None)
-    out: dict[str, Any] = {
-        "method": cfg.method,
-        "rig": rig,
-        "sample_rate": result.sample_rate,
-        "channel_names": list(channel_names),
-        "target": target_source,
-        "tolerance_pct": cfg.tolerance_pct,
-        "gain": cfg.gain if cfg.method == "classical" else None,
-        "converged": bool(result.converged),
-        "converged_at_iteration": first_ok,
-        "stop_reason": result.stop_reason,
-        "failed": bool(result.failed),
-        "playouts": {**counts, "total": result.total_playouts,
-                     "total_with_identification": result.total_playouts + counts["identification"]},
-        "iterations": [
-            {"k": r.iteration, "rms_error_pct": [_num(v) for v in r.rms_error_pct],
-             "max_rms_error_pct": _num(r.max_rms_error_pct), "gain": _num(r.gain), "accepted": r.accepted,
-             "playouts_total": sum(v for p, v in r.playouts.items() if p != "identification")}
-            for r in result.iterations
-        ],
-        "parameters": parameters,
-    }
-    if extra:
-        out.update(extra)
-    return out
+    def write_bytes(self, name: str, data: bytes) -> None:
+        atomic_write_bytes(self.file(name), data)
+        self._written(name)
+
+    def write_text(self, name: str, text: str) -> None:
+        atomic_write_text(self.file(name), text)
+        self._written(name)
+
+    def write_json(self, name: str, payload: Any) -> None:
+        self.write_text(name, json.dumps(plain(payload), indent=2, allow_nan=False) + "\n")
+
+    def write_drive(self, stem: str, drive: TimeHistory, suffixes: Iterable[str] = (".rsp", ".csv")) -> list[str]:
+        """The drive as RPC III and CSV (one file per suffix); returns the names written."""
+        names = []
+        for suffix in suffixes:
+            name = f"{stem}{suffix}"
+            write_time_history(self.file(name), drive)
+            self._written(name)
+            names.append(name)
+        return names
+
+    def write_summary(self, payload: dict[str, Any]) -> None:
+        """summary.json, written last: it lists every output written before it."""
+        self.write_json(SUMMARY, {**payload, "outputs": list(self.outputs)})
+
+    def remove_temporaries(self) -> None:
+        """Remove temporary files a failed write may have left (``.name.*.tmp``)."""
+        for p in self.path.glob(".*.tmp"):
+            try:
+                p.unlink()
+            except OSError:
+                pass

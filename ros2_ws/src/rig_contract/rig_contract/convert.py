@@ -51,13 +51,16 @@ def channels_array(channels: Sequence[Any]) -> np.ndarray:
 
 
 def time_history_msg(data: np.ndarray, *, sample_rate: float, names: Sequence[str], units: Sequence[str],
-                     kind: str, purpose: str = "", iteration: int = -1, record_id: str = "", rig_name: str = "",
+                     kind: str | int, purpose: str | int = "", iteration: int = -1, record_id: str = "", rig_name: str = "",
                      header: Optional[Header] = None) -> TimeHistory:
     """samples x channels -> ``rig_msgs/TimeHistory``; ``kind`` and ``purpose`` by name
-    (:data:`.codes.KIND_CODES`, :data:`.codes.PURPOSE_CODES`; an empty purpose is unspecified).
+    (:data:`.codes.KIND_CODES`, :data:`.codes.PURPOSE_CODES`; an empty purpose is unspecified)
+    or by code.
     ``rig_name``: for a drive, the rig it is addressed to; for a response, the rig that played it."""
-    return TimeHistory(header=header or Header(), id=str(record_id), rig_name=str(rig_name), kind=KIND_CODES[kind],
-                       purpose=PURPOSE_CODES[purpose or "unspecified"], iteration=int(iteration),
+    kind_code = kind if isinstance(kind, int) else KIND_CODES[kind]
+    purpose_code = purpose if isinstance(purpose, int) else PURPOSE_CODES[purpose or "unspecified"]
+    return TimeHistory(header=header or Header(), id=str(record_id), rig_name=str(rig_name), kind=kind_code,
+                       purpose=purpose_code, iteration=int(iteration),
                        sample_rate=float(sample_rate), channels=channels_msg(names, units, data))
 
 

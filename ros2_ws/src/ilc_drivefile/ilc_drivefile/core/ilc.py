@@ -6,29 +6,54 @@ shape (L, N, M) for an impedance mapping M response channels to N drive channels
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .impedance import Impedance
 
 
 def apply_lines(lines: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Filter the record ``x`` (samples x M) by the per-line matrix ``lines`` (L, N, M).
 
     y = IFFT(H(f) X(f)), the product taken on each FFT line; this treats the record as
-    periodic, which is why targets and drives carry ramps at both ends.
+    periodic, which is why targets and drives carry ramps at both ends. ``lines`` may cover
+    only the first L of the record's lines (the rest are zero).
     """
     n = x.shape[0]
-    spec = np.fft.rfft(x, axis=0)                       # (L, M)
-    if lines.shape[0] != spec.shape[0]:
+    spec = np.fft.rfft(x, axis=0)                       # (L_record, M)
+    if lines.shape[0] > spec.shape[0]:
         raise ValueError(f"{lines.shape[0]} lines for a record with {spec.shape[0]} FFT lines")
-    out = np.einsum("lnm,lm->ln", lines, spec)
+    out = np.zeros((spec.shape[0], lines.shape[1]), dtype=np.result_type(lines.dtype, spec.dtype))
+    out[:lines.shape[0]] = line_matvec(lines, spec[:lines.shape[0]])
     return np.fft.irfft(out, n=n, axis=0)
 
 
-def search_direction(impedance_lines: np.ndarray, error: np.ndarray) -> np.ndarray:
-    """Search direction d_k = Z_k e_k (paper eqs 13-14; the classical correction of eq 3)."""
-    return apply_lines(impedance_lines, error)
+def line_matvec(lines: np.ndarray, vectors: np.ndarray, block: int = 16384) -> np.ndarray:
+    """``out[l] = lines[l] @ vectors[l]`` for every line: (L, N, M) x (L, M) -> (L, N).
+
+    Computed in blocks of lines so the temporaries stay small for long records.
+    """
+    out = np.empty((lines.shape[0], lines.shape[1]), dtype=np.result_type(lines.dtype, vectors.dtype))
+    for a in range(0, lines.shape[0], block):
+        b = min(a + block, lines.shape[0])
+        out[a:b] = np.matmul(lines[a:b], vectors[a:b, :, None])[..., 0]
+    return out
 
 
-def classical_update(drive: np.ndarray, impedance_lines: np.ndarray, error: np.ndarray,
+def search_direction(impedance: "np.ndarray | Impedance", error: np.ndarray) -> np.ndarray:
+    """Search direction d_k = Z_k e_k (paper eqs 13-14; the classical correction of eq 3).
+
+    ``impedance`` is an :class:`~ilc_drivefile.core.impedance.Impedance` or per-line matrices
+    (L, N, M) on the record's first L FFT lines.
+    """
+    if isinstance(impedance, np.ndarray):
+        return apply_lines(impedance, error)
+    return impedance.apply(error)
+
+
+def classical_update(drive: np.ndarray, impedance_lines: "np.ndarray | Impedance", error: np.ndarray,
                      gain: float, taper: np.ndarray | None = None) -> np.ndarray:
     """Classical offline ILC: u_{k+1} = u_k + alpha Z e_k (paper eq 3).
 
@@ -67,36 +92,62 @@ def exact_line_search_gain(error: np.ndarray, g_direction: np.ndarray, weights: 
 def broyden_update(impedance_lines: np.ndarray, drive_step: np.ndarray, response_step: np.ndarray, *,
                    min_relative_energy: float = 1e-4, min_cosine: float = 1e-3,
                    max_relative_correction: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
-    """Broyden update of the impedance on every FFT line (paper eq 19).
+    """Broyden update of the impedance on every FFT line (paper eq 19), on a copy.
 
     Z_{k+1} = (I + (s - Z dy) s^H / (s^H Z dy)) Z, with s = FFT(u_{k+1} - u_k) and
     dy = FFT(y_{k+1} - y_k) on each line, so that the secant condition Z_{k+1} dy = s
-    holds on every updated line. Lines are skipped (left unchanged) where they carry
-    little energy (|s|^2 below ``min_relative_energy`` times the largest line's) or where
-    the denominator is small (|s^H Z dy| < ``min_cosine`` |s| |Z dy|), and where Z is zero
-    (outside the control band). Returns the new lines and the boolean mask of updated lines.
+    holds on every updated line. ``impedance_lines`` (L, N, M) covers the record's first L
+    lines. Returns the new lines and the boolean mask of updated lines; see
+    :func:`broyden_lines` for the lines skipped.
     """
-    s = np.fft.rfft(drive_step, axis=0)                 # (L, N)
-    dy = np.fft.rfft(response_step, axis=0)             # (L, M)
-    zdy = np.einsum("lnm,lm->ln", impedance_lines, dy)  # (L, N)
-    den = np.einsum("ln,ln->l", s.conj(), zdy)          # s^H Z dy
-    s_norm2 = np.sum(np.abs(s) ** 2, axis=1)
-    zdy_norm = np.sqrt(np.sum(np.abs(zdy) ** 2, axis=1))
-    active = np.any(impedance_lines != 0, axis=(1, 2))
-    energy_ok = s_norm2 > min_relative_energy * (s_norm2[active].max() if active.any() else 0.0)
-    cos_ok = np.abs(den) > min_cosine * np.sqrt(s_norm2) * zdy_norm
-    # a line whose measured secant disagrees with the model by more than the model itself is
-    # more likely noise or a nonlinear product from other lines than a model error
-    corr = np.sqrt(np.sum(np.abs(s - zdy) ** 2, axis=1))
-    trust_ok = corr <= max_relative_correction * np.sqrt(s_norm2)
-    mask = active & energy_ok & cos_ok & trust_ok & (np.abs(den) > 0)
     out = impedance_lines.copy()
-    if mask.any():
-        sm, zm, dm = s[mask], zdy[mask], den[mask]
-        # (s - Z dy) s^H Z / den  ==  outer(s - Z dy, s^H Z) / den
-        sh_z = np.einsum("ln,lnm->lm", sm.conj(), impedance_lines[mask])     # s^H Z, (l, M)
-        out[mask] = impedance_lines[mask] + np.einsum("ln,lm->lnm", sm - zm, sh_z) / dm[:, None, None]
+    mask = broyden_lines(out, np.fft.rfft(drive_step, axis=0)[:out.shape[0]],
+                         np.fft.rfft(response_step, axis=0)[:out.shape[0]], min_relative_energy=min_relative_energy,
+                         min_cosine=min_cosine, max_relative_correction=max_relative_correction)
     return out, mask
+
+
+def broyden_lines(lines: np.ndarray, s: np.ndarray, dy: np.ndarray, *, min_relative_energy: float = 1e-4,
+                  min_cosine: float = 1e-3, max_relative_correction: float = np.inf,
+                  block: int = 16384) -> np.ndarray:
+    """Eq 19 in place on per-line matrices ``lines`` (L, N, M), given the spectra s (L, N), dy (L, M).
+
+    Lines are skipped (left unchanged) where they carry little energy (|s|^2 below
+    ``min_relative_energy`` times the largest active line's), where the denominator is
+    small (|s^H Z dy| < ``min_cosine`` |s| |Z dy|), where Z is zero (outside the control
+    band) and where the measured secant disagrees with the model by more than
+    ``max_relative_correction`` (|s - Z dy| > that times |s|: more likely noise or a
+    nonlinear product from other lines than a model error). The denominator is s^H Z dy:
+    the printed <Z dy, s> is its complex conjugate, and only s^H Z dy makes the secant
+    condition Z_{k+1} dy = s hold. Works in blocks of lines (no full copy). Returns the mask
+    of updated lines.
+    """
+    n_lines = lines.shape[0]
+    s_norm2 = np.sum(np.abs(s) ** 2, axis=1)
+    active = np.empty(n_lines, dtype=bool)
+    for a in range(0, n_lines, block):
+        active[a:a + block] = np.any(lines[a:a + block] != 0, axis=(1, 2))
+    floor = min_relative_energy * (s_norm2[active].max() if active.any() else 0.0)
+    mask = np.zeros(n_lines, dtype=bool)
+    for a in range(0, n_lines, block):
+        b = min(a + block, n_lines)
+        z = lines[a:b]
+        sb = s[a:b]
+        zdy = np.matmul(z, dy[a:b, :, None])[..., 0]                   # Z dy, (l, N)
+        den = np.sum(sb.conj() * zdy, axis=1)                          # s^H Z dy
+        zdy_norm = np.sqrt(np.sum(np.abs(zdy) ** 2, axis=1))
+        corr = np.sqrt(np.sum(np.abs(sb - zdy) ** 2, axis=1))
+        sn = np.sqrt(s_norm2[a:b])
+        m = (active[a:b] & (s_norm2[a:b] > floor) & (np.abs(den) > min_cosine * sn * zdy_norm)
+             & (corr <= max_relative_correction * sn) & (np.abs(den) > 0))
+        mask[a:b] = m
+        if m.any():
+            idx = np.flatnonzero(m)
+            zm = z[idx]
+            sh_z = np.matmul(sb[idx].conj()[:, None, :], zm)[:, 0, :]    # s^H Z, (l, M)
+            # (I + (s - Z dy) s^H / den) Z  ==  Z + outer(s - Z dy, s^H Z) / den
+            z[idx] = zm + ((sb[idx] - zdy[idx])[:, :, None] * sh_z[:, None, :]) / den[idx][:, None, None]
+    return mask
 
 
 GAIN_MODES = ("global", "band", "channel")

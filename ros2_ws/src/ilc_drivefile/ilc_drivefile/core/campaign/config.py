@@ -1,0 +1,280 @@
+"""What a campaign is asked to do: CampaignConfig, the QNILC options and the named presets.
+
+``CampaignConfig()`` is what ``iterate`` does by default: QNILC with the ``fast`` preset.
+Every value is checked when the config is made (:class:`CampaignError`, one line naming the
+field), so a bad configuration is refused before anything is played.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from enum import Enum
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+
+class CampaignError(ValueError):
+    """A campaign cannot start: bad configuration or target (one line naming the field)."""
+
+
+class StepMode(str, Enum):
+    """QNILC estimating step lambda (eq 22): fixed, or scaled with the error (IV-C's remark)."""
+
+    FIXED = "fixed"
+    ERROR_SCALED = "error-scaled"
+
+
+class GainMode(str, Enum):
+    """How many learning gains a QNILC step has: one (the paper), one per band, one per channel."""
+
+    GLOBAL = "global"
+    BAND = "band"
+    CHANNEL = "channel"
+
+
+class Estimating(str, Enum):
+    """When QNILC plays an estimating playout (eq 22) before a step.
+
+    ``always`` (the paper); ``adaptive``: skip it while the last step's hindsight gain
+    confirms the gain used; ``hindsight``: never, play the last step's hindsight gain (the
+    safeguard backs it).
+    """
+
+    ALWAYS = "always"
+    ADAPTIVE = "adaptive"
+    HINDSIGHT = "hindsight"
+
+
+METHODS = ("classical", "qnilc")
+
+
+def _check(name: str, ok: bool, value: Any) -> None:
+    if not ok:
+        raise CampaignError(f"{name}: invalid value {_plain(value)}")
+
+
+def _plain(value: Any) -> str:
+    """A value as a user typed it: plain numbers (never ``np.float64(...)``), quoted strings."""
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return repr(int(value))
+    if isinstance(value, (tuple, list, np.ndarray)):
+        return "[" + ", ".join(_plain(v) for v in value) + "]"
+    return repr(value)
+
+
+def _finite(x: Any) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _enum(cls: type[Enum], name: str, value: Any) -> Any:
+    try:
+        return cls(value)
+    except ValueError:
+        allowed = ", ".join(str(m.value) for m in cls)  # type: ignore[attr-defined]
+        raise CampaignError(f"{name}: must be one of {allowed}, got {_plain(value)}") from None
+
+
+@dataclass(frozen=True)
+class QnilcOptions:
+    """The QNILC method's options (section IV and what the project measured; README).
+
+    Parameters
+    ----------
+    step : float
+        Estimating step lambda of eq 22.
+    step_mode : StepMode
+        ``fixed`` lambda, or ``error-scaled``: lambda_k = min(1, lambda ||e_0|| / ||e_k||).
+    max_gain : float
+        Estimated gains are clipped to [0, max_gain].
+    safeguard : bool
+        Reject a step that increases the total error, learn from it, replay it with the gain
+        the rejected playout measured.
+    broyden : bool
+        Update the impedance with Broyden's method (eq 19) after every step.
+    broyden_min_energy : float
+        Skip lines whose drive-step energy is below this fraction of the largest line's.
+    broyden_trust : float
+        Skip lines where |s - Z dy| > trust |s| (noise, nonlinear products).
+    gain_mode : GainMode
+        One gain, a gain per band of ``gain_bands``, or per channel.
+    gain_bands : tuple of float
+        Band edges in Hz for ``gain_mode=band``.
+    estimating : Estimating
+        When an estimating playout is played (see :class:`Estimating`).
+    adaptive_tolerance : float
+        ``adaptive``: skip the estimating playout when |alpha*/alpha - 1| is below this.
+    initial_estimate : bool
+        The initial 10 % playout is the first estimating playout (along Z r from rest).
+    second_secant : bool
+        The estimating pair updates the impedance too.
+    """
+
+    step: float = 0.1
+    step_mode: StepMode = StepMode.FIXED
+    max_gain: float = 2.0
+    safeguard: bool = True
+    broyden: bool = True
+    broyden_min_energy: float = 1e-4
+    broyden_trust: float = math.inf
+    gain_mode: GainMode = GainMode.GLOBAL
+    gain_bands: tuple[float, ...] = (0.0, 1.0, 3.0, 8.0, 16.0, 50.0)
+    estimating: Estimating = Estimating.ALWAYS
+    adaptive_tolerance: float = 0.25
+    initial_estimate: bool = False
+    second_secant: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "step_mode", _enum(StepMode, "step_mode", self.step_mode))
+        object.__setattr__(self, "gain_mode", _enum(GainMode, "gain_mode", self.gain_mode))
+        object.__setattr__(self, "estimating", _enum(Estimating, "estimating", self.estimating))
+        object.__setattr__(self, "gain_bands", tuple(float(b) for b in self.gain_bands))
+        _check("step", _finite(self.step) and 0 < self.step <= 1, self.step)
+        _check("max_gain", _finite(self.max_gain) and self.max_gain > 0, self.max_gain)
+        _check("broyden_min_energy", _finite(self.broyden_min_energy) and 0 <= self.broyden_min_energy < 1,
+               self.broyden_min_energy)
+        _check("broyden_trust", self.broyden_trust > 0, self.broyden_trust)
+        _check("adaptive_tolerance", _finite(self.adaptive_tolerance) and self.adaptive_tolerance > 0,
+               self.adaptive_tolerance)
+        bands = self.gain_bands
+        _check("gain_bands", len(bands) >= 2 and all(map(_finite, bands)) and all(np.diff(bands) > 0), bands)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values (enums as strings), for summaries and checkpoints."""
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v.value if isinstance(v, Enum) else (list(v) if isinstance(v, tuple) else v)
+        return out
+
+
+_SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, broyden_trust=0.25)
+
+#: Named QNILC presets, measured by scripts/benchmark_convergence (README: "Classical ILC and
+#: QNILC: measured"). ``paper`` is the method as printed; ``fast`` is the default.
+QNILC_PRESETS: dict[str, QnilcOptions] = {
+    "paper": QnilcOptions(),
+    "safe": _SAFE,
+    "safe-band": replace(_SAFE, gain_mode=GainMode.BAND),
+    "safe-channel": replace(_SAFE, gain_mode=GainMode.CHANNEL),
+    "second-secant": replace(_SAFE, second_secant=True),
+    "adaptive": replace(_SAFE, estimating=Estimating.ADAPTIVE),
+    "fast": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT),
+    "fast-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND),
+}
+DEFAULT_PRESET = "fast"
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """Parameters of a drive-file campaign; the defaults are ``iterate``'s (README table).
+
+    Parameters
+    ----------
+    method : str
+        ``qnilc`` (section IV) or ``classical`` (eq 3).
+    gain : float
+        Classical learning gain alpha (eq 3).
+    qnilc : QnilcOptions
+        The QNILC options; :data:`QNILC_PRESETS` holds the named ones (default ``fast``).
+    max_iterations : int
+        Iteration playouts after the initial one (k = 1 .. max_iterations).
+    tolerance_pct : float
+        Stop when every channel's relative RMS error (eq 39) is below this, %.
+    initial_level : float
+        Initial drive u0 = level * Z r (10 % for specimen safety, as in the paper).
+    band : tuple of float
+        Excitation and correction band, Hz; Z is zero above it and held quasi-static below.
+    identification_s, identification_level, identification_rms, f_corner, nfft :
+        White-pink identification noise: length (s), RMS as a fraction of the rig's drive
+        limits (or ``identification_rms`` per drive channel), white/pink corner (Hz), H1
+        segment length.
+    rcond : float
+        SVD truncation of the impedance (eq 2), relative to the largest singular value.
+    lead_s : float
+        Tapered lead-in and lead-out of every drive, s.
+    seed : int
+        Seed of the identification noise.
+    """
+
+    method: str = "qnilc"
+    gain: float = 0.5
+    qnilc: QnilcOptions = field(default_factory=lambda: QNILC_PRESETS[DEFAULT_PRESET])
+    max_iterations: int = 10
+    tolerance_pct: float = 1.0
+    initial_level: float = 0.1
+    band: tuple[float, float] = (0.25, 50.0)
+    identification_s: float = 64.0
+    identification_level: float = 0.1
+    identification_rms: Optional[Sequence[float]] = None
+    f_corner: float = 5.0
+    nfft: int = 1024
+    rcond: float = 1e-3
+    lead_s: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise CampaignError(f"method: must be one of {', '.join(METHODS)}, got {_plain(self.method)}")
+        if not isinstance(self.qnilc, QnilcOptions):
+            raise CampaignError(f"qnilc: expected QnilcOptions, got {type(self.qnilc).__name__}")
+        band = tuple(float(b) for b in self.band)
+        object.__setattr__(self, "band", band)
+        _check("gain", _finite(self.gain) and self.gain > 0, self.gain)
+        _check("max_iterations", isinstance(self.max_iterations, (int, np.integer)) and self.max_iterations >= 0,
+               self.max_iterations)
+        _check("tolerance_pct", _finite(self.tolerance_pct) and self.tolerance_pct > 0, self.tolerance_pct)
+        _check("initial_level", _finite(self.initial_level) and 0 < self.initial_level <= 1, self.initial_level)
+        _check("band", len(band) == 2 and all(map(_finite, band)) and 0 <= band[0] < band[1], band)
+        _check("identification_s", _finite(self.identification_s) and self.identification_s > 0,
+               self.identification_s)
+        _check("identification_level", _finite(self.identification_level) and 0 < self.identification_level <= 1,
+               self.identification_level)
+        if self.identification_rms is not None:
+            rms = np.asarray(self.identification_rms, dtype=np.float64).ravel()
+            _check("identification_rms", rms.size > 0 and bool(np.all(np.isfinite(rms) & (rms > 0))),
+                   self.identification_rms)
+        _check("f_corner", _finite(self.f_corner) and self.f_corner > 0, self.f_corner)
+        _check("nfft", isinstance(self.nfft, (int, np.integer)) and self.nfft >= 16, self.nfft)
+        _check("rcond", _finite(self.rcond) and 0 < self.rcond < 1, self.rcond)
+        _check("lead_s", _finite(self.lead_s) and self.lead_s >= 0, self.lead_s)
+        _check("seed", isinstance(self.seed, (int, np.integer)) and 0 <= self.seed < 2**63, self.seed)
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> "CampaignConfig":
+        """QNILC with the named preset of :data:`QNILC_PRESETS`; ``overrides`` set other fields."""
+        if name not in QNILC_PRESETS:
+            raise CampaignError(f"variant: must be one of {', '.join(QNILC_PRESETS)}, got {_plain(name)}")
+        return cls(method="qnilc", qnilc=QNILC_PRESETS[name], **overrides)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values (QNILC options nested), for summaries and checkpoints."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, QnilcOptions):
+                v = v.as_dict()
+            elif isinstance(v, tuple):
+                v = list(v)
+            elif f.name == "identification_rms" and v is not None:
+                v = [float(x) for x in v]
+            out[f.name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "CampaignConfig":
+        """The inverse of :meth:`as_dict`."""
+        v = dict(values)
+        if isinstance(v.get("qnilc"), dict):
+            q = dict(v["qnilc"])
+            if "gain_bands" in q:
+                q["gain_bands"] = tuple(q["gain_bands"])
+            v["qnilc"] = QnilcOptions(**q)
+        if "band" in v:
+            v["band"] = tuple(v["band"])
+        return cls(**v)

@@ -1,0 +1,78 @@
+"""The fixed frame of one campaign: the extended target, its section, the drive taper, the weights.
+
+Every played record is the target section with ``lead_s`` of zero target before and after
+(lead-in and lead-out); the drive is tapered to zero there, so the periodic-record
+assumption of the per-line update holds. Channels weigh by their target RMS in every
+inner product (eq 39 is relative per channel).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..ilc import weighted_inner
+from ..signals import cosine_taper, relative_rms_error_pct
+from .config import CampaignConfig, CampaignError
+
+
+@dataclass(frozen=True)
+class CampaignContext:
+    """What every strategy step needs and nothing changes during a campaign."""
+
+    config: CampaignConfig
+    sample_rate: float
+    target: np.ndarray        # the target section, samples x response channels
+    target_ext: np.ndarray    # the target with lead-in and lead-out of zeros (the played length)
+    lead: int                 # lead-in (= lead-out) samples
+    taper: np.ndarray         # per sample: 0 -> 1 over the lead-in, 1, 1 -> 0 over the lead-out
+    weights: np.ndarray       # 1 / target RMS per channel
+
+    @property
+    def section(self) -> slice:
+        return slice(self.lead, self.lead + self.target.shape[0])
+
+    @property
+    def num_samples(self) -> int:
+        """Samples of every played record (target plus lead-in and lead-out)."""
+        return int(self.target_ext.shape[0])
+
+    def error(self, response: np.ndarray) -> np.ndarray:
+        """e = r - y on the whole played record."""
+        return self.target_ext - response
+
+    def total_error(self, response: np.ndarray) -> float:
+        """||e||^2 weighted by the target RMS per channel (eq 10's norm, relative channels)."""
+        e = self.error(response)
+        return weighted_inner(e, e, self.weights)
+
+    def rms_error_pct(self, response: np.ndarray) -> np.ndarray:
+        """Eq 39 per channel on the target section."""
+        return relative_rms_error_pct(self.target, response[self.section])
+
+
+def make_context(target: np.ndarray, config: CampaignConfig, sample_rate: float) -> CampaignContext:
+    """Check the target (samples x channels, finite, no all-zero channel) and build the frame."""
+    fs = float(sample_rate)
+    if not (np.isfinite(fs) and fs > 0):
+        raise CampaignError(f"rig sample_rate: invalid value {sample_rate!r}")
+    target = np.asarray(target, dtype=np.float64)
+    if target.ndim != 2 or target.shape[0] < 16:
+        raise CampaignError(f"target: expected samples x channels (at least 16 samples), got shape {target.shape}")
+    if not np.all(np.isfinite(target)):
+        raise CampaignError("target: contains NaN or Inf")
+    rms = np.sqrt(np.mean(target ** 2, axis=0))
+    if np.any(rms <= 0):
+        c = int(np.flatnonzero(rms <= 0)[0])
+        raise CampaignError(f"target: channel {c + 1} is all zero (its relative error is undefined)")
+    lead = int(round(config.lead_s * fs))
+    n = target.shape[0] + 2 * lead
+    target_ext = np.zeros((n, target.shape[1]))
+    target_ext[lead:lead + target.shape[0]] = target
+    taper = np.ones(n)
+    if lead > 0:
+        edge = cosine_taper(2 * lead, lead)[:lead]
+        taper[:lead] = edge
+        taper[n - lead:] = edge[::-1]
+    return CampaignContext(config=config, sample_rate=fs, target=target, target_ext=target_ext, lead=lead,
+                           taper=taper, weights=1.0 / rms)

@@ -1,0 +1,169 @@
+"""QNILC (paper section IV) as an update strategy: estimating playout, optimal gain, Broyden.
+
+One step from the accepted iteration (u_k, y_k):
+
+1. direction d = Z_k e_k (eqs 13-14), tapered at the record ends;
+2. gains: from an estimating playout u_k + lambda d (eqs 22-26), or without one — the
+   initial 10 % playout as first estimate (``initial_estimate``) and afterwards the gain the
+   last step measured in hindsight (``estimating`` adaptive/hindsight);
+3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
+   the total error is rejected (counted ``rejected``), Z learns from it, and it is replayed
+   with the gain the rejected playout itself measured (at most three plays);
+4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19).
+
+The gain modes (one gain, per band, per channel) are the :class:`GainRule` below.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from ..ilc import apply_gains, band_lines, gains_from_pair, search_direction
+from .config import Estimating, GainMode, QnilcOptions, StepMode
+from .context import CampaignContext
+from .state import CampaignState
+from .strategy import Outcome, PlayoutRequest
+
+MAX_PLAYS_PER_STEP = 3
+
+
+class GainRule:
+    """Measuring gains along a played direction (eq 26, generalised) and applying them (eq 14)."""
+
+    def __init__(self, mode: GainMode, ctx: CampaignContext, bands: tuple[float, ...], max_gain: float) -> None:
+        self.mode = GainMode(mode)
+        self.band_index = (band_lines(ctx.num_samples, ctx.sample_rate, list(bands))
+                           if self.mode is GainMode.BAND else None)
+        self.weights = ctx.weights
+        self.max_gain = float(max_gain)
+
+    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray) -> np.ndarray:
+        """Gains along a direction from the response change ``increment`` that ``played`` x d caused."""
+        g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index)
+        return np.clip(np.nan_to_num(g, nan=0.0), 0.0, self.max_gain)
+
+    def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
+        """The drive step alpha d."""
+        return apply_gains(direction, gains, mode=self.mode.value, band_index=self.band_index)
+
+
+class QnilcStrategy:
+    """The QNILC update with the options of :class:`~.config.QnilcOptions` (see the module docstring)."""
+
+    name = "qnilc"
+
+    def __init__(self, options: QnilcOptions, ctx: CampaignContext) -> None:
+        self.opt = options
+        self.rule = GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain)
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _broyden(self, state: CampaignState, drive_step: np.ndarray, response_step: np.ndarray) -> None:
+        if self.opt.broyden:
+            assert state.impedance is not None
+            state.impedance.broyden_update(drive_step, response_step, min_relative_energy=self.opt.broyden_min_energy,
+                                           max_relative_correction=self.opt.broyden_trust)
+
+    def _step_request(self, state: CampaignState) -> PlayoutRequest:
+        mem = state.memory
+        assert state.drive is not None and mem.direction is not None and mem.gains is not None
+        return PlayoutRequest("iteration", state.iteration + 1, state.drive + self.rule.apply(mem.direction, mem.gains))
+
+    # -- the strategy interface ------------------------------------------------------------
+    def start(self, ctx: CampaignContext, state: CampaignState) -> None:
+        """u0 = level Z r was an estimating step along d0 = Z r from rest: its gain is free."""
+        assert state.drive is not None and state.response is not None and state.impedance is not None
+        mem = state.memory
+        mem.e0_total = ctx.total_error(state.response)
+        if not self.opt.initial_estimate:
+            return
+        level = ctx.config.initial_level
+        d0 = search_direction(state.impedance, ctx.target_ext) * ctx.taper[:, None]
+        alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]))
+        self._broyden(state, state.drive, state.response)
+        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, np.maximum(alpha - level, 0.0), alpha
+
+    def next_playout(self, ctx: CampaignContext, state: CampaignState) -> Optional[PlayoutRequest]:
+        mem = state.memory
+        assert state.drive is not None and state.response is not None and state.impedance is not None
+        if mem.pending == "step":                         # a rejected step, replayed
+            return self._step_request(state)
+        if mem.pending == "estimating":                   # an estimating playout in flight at a stop
+            assert mem.direction is not None
+            return PlayoutRequest("estimating", state.iteration + 1, state.drive + mem.lam * mem.direction)
+        if mem.pending == "begin":                        # gains measured by the estimating playout
+            return self._begin_step(state)
+        mem.err_old = ctx.total_error(state.response)
+        mem.attempts = 0
+        if mem.plan_direction is not None:
+            mem.direction, mem.gains, mem.equiv = mem.plan_direction, mem.plan_gains, mem.plan_equiv
+            mem.plan_direction = mem.plan_gains = mem.plan_equiv = None
+        else:
+            mem.direction = search_direction(state.impedance, ctx.error(state.response)) * ctx.taper[:, None]
+            if mem.prior is None:
+                lam = self.opt.step
+                if self.opt.step_mode is StepMode.ERROR_SCALED:
+                    lam = min(1.0, self.opt.step * np.sqrt(mem.e0_total / mem.err_old))
+                mem.pending, mem.lam = "estimating", float(lam)
+                return PlayoutRequest("estimating", state.iteration + 1, state.drive + mem.lam * mem.direction)
+            mem.gains = mem.equiv = mem.prior
+        return self._begin_step(state)
+
+    def _begin_step(self, state: CampaignState) -> Optional[PlayoutRequest]:
+        mem = state.memory
+        assert mem.gains is not None
+        if not np.any(mem.gains > 0):
+            mem.pending = ""
+            state.finish("no descent: the estimated gain is zero")
+            return None
+        mem.pending = "step"
+        return self._step_request(state)
+
+    def on_response(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
+                    response: np.ndarray) -> Outcome:
+        if request.purpose == "estimating":
+            return self._on_estimating(ctx, state, request, response)
+        return self._on_step(ctx, state, request, response)
+
+    def _on_estimating(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
+                       response: np.ndarray) -> Outcome:
+        mem = state.memory
+        assert state.response is not None and state.drive is not None
+        e = ctx.error(state.response)
+        mem.gains = mem.equiv = self.rule.measure(e, response - state.response, np.array([mem.lam]))  # eqs 25-26
+        if self.opt.second_secant:
+            self._broyden(state, request.drive - state.drive, response - state.response)
+        mem.pending = "begin"
+        return Outcome("estimating")
+
+    def _on_step(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
+                 response: np.ndarray) -> Outcome:
+        mem = state.memory
+        assert state.response is not None and state.drive is not None and mem.gains is not None
+        assert mem.equiv is not None
+        e = ctx.error(state.response)
+        dy = response - state.response
+        hindsight = self.rule.measure(e, dy, mem.gains)
+        mem.attempts += 1
+        accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
+        self._broyden(state, request.drive - state.drive, dy)   # eq 19: learn from every step played
+        if not accepted:
+            # replay along the same direction with the gains the rejected playout measured
+            if not np.any(hindsight > 0) or mem.attempts >= MAX_PLAYS_PER_STEP:
+                mem.pending = ""
+                state.finish("safeguard: the rejected steps all increased the error")
+            else:
+                mem.equiv = mem.equiv * hindsight / np.where(mem.gains > 0, mem.gains, 1.0)
+                mem.gains = hindsight
+            return Outcome("rejected")
+        gain = float(np.mean(mem.equiv))
+        ratio = hindsight / np.where(mem.gains > 0, mem.gains, np.inf)
+        confirmed = bool(np.all(np.abs(ratio - 1.0) < self.opt.adaptive_tolerance))
+        keep = (self.opt.estimating is Estimating.HINDSIGHT
+                or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
+        mem.prior = np.clip(mem.equiv * ratio, 0.0, self.opt.max_gain) if keep else None
+        state.drive, state.response, state.iteration = request.drive, response, request.iteration
+        mem.pending, mem.direction = "", None
+        return Outcome("iteration", accepted=True, gain=gain)
+
+

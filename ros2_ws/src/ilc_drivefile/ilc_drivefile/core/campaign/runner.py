@@ -1,0 +1,260 @@
+"""The campaign runner: identify, play the initial drive, loop the update strategy, record.
+
+:func:`run_campaign` only loops: the identification and the impedance come from
+:mod:`.identify`, each next drive from the update strategy (:mod:`.strategy`, :mod:`.qnilc`),
+every playout goes through :class:`~.playouts.RigPort`, and everything that has to be
+remembered lives in one :class:`~.state.CampaignState` that observers see after every playout
+(``checkpoint``) and that :func:`run_campaign` can start from (``state=``, to resume).
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..atomic import OutputError
+from ..frf import FrfEstimate
+from ..ilc import search_direction
+from .config import CampaignConfig, CampaignError
+from .context import CampaignContext, make_context
+from .identify import (campaign_impedance, check_noise_within_limits, drive_channel_count, estimate_from_playout,
+                       identification_noise, identification_rms)
+from .playouts import Rig, RigFailure, RigPort
+from .qnilc import QnilcStrategy
+from .results import CampaignResult, Failure, IterationRecord, Observer, Observers, Playout
+from .state import CampaignState
+from .strategy import ClassicalStrategy, PlayoutRequest, UpdateStrategy
+
+StopCheck = Callable[[], Optional[str]]
+
+
+def make_strategy(config: CampaignConfig, ctx: CampaignContext) -> UpdateStrategy:
+    """The update strategy of ``config.method``."""
+    if config.method == "classical":
+        return ClassicalStrategy(config.gain)
+    return QnilcStrategy(config.qnilc, ctx)
+
+
+class _Stopped(Exception):
+    """Raised inside the loop when the stop check asks the campaign to stop."""
+
+
+class CampaignRunner:
+    """One campaign on one rig (see :func:`run_campaign`)."""
+
+    def __init__(self, rig: Rig, target: np.ndarray, config: CampaignConfig, *,
+                 estimate: Optional[FrfEstimate] = None, state: Optional[CampaignState] = None,
+                 keep_histories: bool = False, stop: Optional[StopCheck] = None) -> None:
+        """Check everything that can be checked before a playout (CampaignError otherwise)."""
+        self.cfg = config
+        self.rig = rig
+        self.ctx = make_context(target, config, rig.sample_rate)
+        self.obs: Observer = Observer()
+        self.port = RigPort(rig, self.obs)
+        self.keep_histories = keep_histories
+        self.stop = stop or (lambda: None)
+        self.strategy = make_strategy(config, self.ctx)
+        self.result = CampaignResult(config=config, sample_rate=self.ctx.sample_rate)
+        self.state = state if state is not None else self._new_state(estimate)
+        self._restore_history()
+        self.noise: Optional[np.ndarray] = None
+        if self.state.phase == "identify":
+            self.noise = self._identification_noise(rig)   # checked before anything is played
+        self.num_drives = self._num_drives(rig)
+
+    # -- set-up (everything checked before the first playout) ----------------------------
+    def _new_state(self, estimate: Optional[FrfEstimate]) -> CampaignState:
+        state = CampaignState(rng_state=np.random.default_rng(self.cfg.seed).bit_generator.state)
+        if estimate is not None:
+            state.estimate = estimate
+            state.phase = "initial"
+        return state
+
+    def _restore_history(self) -> None:
+        """A resumed campaign's result covers the whole campaign: its iterations so far."""
+        st = self.state
+        for h in st.history:
+            self.result.iterations.append(IterationRecord(
+                iteration=int(h["k"]), rms_error_pct=np.asarray(h["rms_error_pct"], dtype=np.float64),
+                gain=float(h["gain"]), accepted=True, playouts=dict(h["playouts"])))
+        if self.result.iterations and st.drive is not None and st.response is not None:
+            self.result.iterations[-1].drive = st.drive
+            self.result.iterations[-1].response = st.response[self.ctx.section]
+
+    def _identification_noise(self, rig: Rig) -> np.ndarray:
+        n_drive = drive_channel_count(rig, default=self.ctx.target.shape[1])
+        rms = identification_rms(self.cfg, rig, n_drive)
+        rng = np.random.default_rng()
+        rng.bit_generator.state = self.state.rng_state
+        noise = identification_noise(self.cfg, self.ctx.sample_rate, rms, rng)
+        check_noise_within_limits(noise, getattr(rig, "drive_limits", None))
+        self.next_rng_state = rng.bit_generator.state
+        return noise
+
+    def _num_drives(self, rig: Rig) -> int:
+        est = self.state.estimate
+        m = self.ctx.target.shape[1]
+        if est is not None:
+            if est.frf.shape[1] != m:
+                raise CampaignError(f"estimate: FRF of {est.frf.shape[1]} responses for a target of {m} channels")
+            n = int(est.frf.shape[2])
+            rig_n = drive_channel_count(rig, default=n)
+            if rig_n != n:
+                raise CampaignError(f"estimate: FRF of {n} drives for a rig of {rig_n} drive channels")
+            return n
+        return int(self.noise.shape[1]) if self.noise is not None else drive_channel_count(rig, default=m)
+
+    # -- one playout ------------------------------------------------------------------------
+    def _play(self, purpose: str, iteration: int, drive: np.ndarray) -> Playout:
+        reason = self.stop()
+        if reason:
+            raise _Stopped(reason)
+        response, seconds = self.port.play(purpose, iteration, drive, self.ctx.target.shape[1])
+        return Playout(purpose, iteration, drive, response, seconds)
+
+    def _done(self, playout: Playout) -> None:
+        """Count a finished playout under its final purpose and tell the observers."""
+        self.state.playouts[playout.purpose] = self.state.playouts.get(playout.purpose, 0) + 1
+        self.obs.playout_done(playout)
+        if playout.purpose == "rejected":
+            self.obs.playout_rejected(playout)
+
+    def _accept(self, k: int, gain: float) -> None:
+        """Record the accepted iteration k (state.drive/response hold it); stop when done."""
+        st, ctx = self.state, self.ctx
+        assert st.drive is not None and st.response is not None
+        err = ctx.rms_error_pct(st.response)
+        converged = bool(np.all(err < self.cfg.tolerance_pct))
+        st.converged = converged
+        st.history.append({"k": int(k), "rms_error_pct": [float(v) for v in err], "gain": float(gain),
+                           "playouts": dict(st.playouts)})
+        rec = IterationRecord(iteration=k, rms_error_pct=err, gain=float(gain), accepted=True, playouts=dict(st.playouts),
+                              drive=st.drive, response=st.response[ctx.section])
+        if self.result.iterations and not self.keep_histories:
+            prev = self.result.iterations[-1]
+            prev.drive = prev.response = None   # memory stays flat over iterations
+        self.result.iterations.append(rec)
+        self.obs.iteration_done(rec, converged)
+        if converged:
+            st.finish("converged")
+        elif k >= self.cfg.max_iterations:
+            st.finish(f"iteration limit ({self.cfg.max_iterations}) reached")
+
+    # -- the phases -------------------------------------------------------------------------
+    def _identify(self) -> None:
+        assert self.noise is not None
+        pl = self._play("identification", -1, self.noise)
+        self.state.estimate = estimate_from_playout(pl.drive, pl.response, self.ctx.sample_rate, self.cfg)
+        self.state.rng_state = self.next_rng_state
+        self.state.phase = "initial"
+        self._done(pl)
+        self.obs.identification_done(self.state.estimate)
+
+    def _initial(self) -> None:
+        st, ctx = self.state, self.ctx
+        assert st.estimate is not None
+        if st.impedance is None:
+            st.impedance = campaign_impedance(st.estimate, self.cfg, ctx.sample_rate, ctx.num_samples)
+        u0 = self.cfg.initial_level * search_direction(st.impedance, ctx.target_ext) * ctx.taper[:, None]
+        pl = self._play("initial", 0, u0)
+        st.drive, st.response, st.iteration, st.phase = u0, pl.response, 0, "iterate"
+        self._done(pl)
+        self.strategy.start(ctx, st)
+        self._accept(0, float("nan"))
+
+    def _iterate_once(self) -> None:
+        req: Optional[PlayoutRequest] = self.strategy.next_playout(self.ctx, self.state)
+        if req is None:
+            return                                   # the strategy finished the state (no descent)
+        pl = self._play(req.purpose, req.iteration, req.drive)
+        outcome = self.strategy.on_response(self.ctx, self.state, req, pl.response)
+        pl.purpose = outcome.purpose
+        self._done(pl)
+        if outcome.accepted:
+            self._accept(req.iteration, outcome.gain)
+
+    def run(self, observer: Optional[object] = None) -> CampaignResult:
+        """Run until converged, the iteration limit, no descent, a failure or a stop."""
+        self.obs = observer if isinstance(observer, Observers) else Observers(observer)
+        self.port = RigPort(self.rig, self.obs)
+        st = self.state
+        try:
+            while not st.done:
+                if st.phase == "identify":
+                    self._identify()
+                elif st.phase == "initial":
+                    self._initial()
+                else:
+                    self._iterate_once()
+                self.obs.checkpoint(st)
+        except RigFailure as exc:
+            reason = self.stop()
+            self._fail("stopped" if reason else "rig", reason or str(exc))
+        except _Stopped as exc:
+            self._fail("stopped", str(exc))
+        except OutputError as exc:
+            self._fail("output", f"output: {exc}")
+        return self._result()
+
+    def _fail(self, kind: str, message: str) -> None:
+        self.result.failure = Failure(kind, message)
+        self.state.stop_reason = message
+
+    def _result(self) -> CampaignResult:
+        res, st = self.result, self.state
+        res.playouts = dict(st.playouts)
+        res.estimate = st.estimate
+        res.converged = st.converged
+        res.stop_reason = st.stop_reason
+        if res.iterations:
+            last = res.iterations[-1]
+            res.final_drive, res.final_response = last.drive, last.response
+        return res
+
+
+def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] = None,
+                 observer: Optional[Observer] = None, estimate: Optional[FrfEstimate] = None, *,
+                 state: Optional[CampaignState] = None, keep_histories: bool = False,
+                 stop: Optional[StopCheck] = None) -> CampaignResult:
+    """Develop a drive file for ``target`` (samples x channels) on ``rig``.
+
+    Identification (white-pink noise, H1), impedance by SVD (eq 2), initial drive
+    u0 = level Z r, then classical (eq 3) or QNILC (eqs 19, 22-26) iterations until every
+    channel's relative RMS error (eq 39) is below the tolerance, or the iteration limit.
+
+    Parameters
+    ----------
+    rig : Rig
+        ``sample_rate`` and ``play(drive) -> response``; optional ``drive_limits``,
+        ``drive_channels``, ``name``; ``play`` may take ``purpose=`` and ``iteration=``.
+    target : ndarray
+        The target section, samples x response channels.
+    config : CampaignConfig
+        Default ``CampaignConfig()`` (QNILC ``fast``, as ``iterate``).
+    observer : Observer
+        Hooks called as the campaign goes (playouts, identification, iterations, checkpoints).
+    estimate : FrfEstimate
+        An earlier identification of the same rig: the identification playout is skipped.
+    state : CampaignState
+        A checkpointed state to continue from (the playout it was waiting for is played).
+    keep_histories : bool
+        Keep every iteration's drive and response in ``result.iterations`` (default: only the
+        last one's, so memory does not grow with the iterations).
+    stop : callable
+        Called before every playout; a non-empty string it returns stops the campaign
+        (failure kind ``stopped``). Also consulted when the rig fails, to tell an abort.
+
+    Returns
+    -------
+    CampaignResult
+        Every accepted iteration, the playout counts, the final drive. A rig that fails
+        (raises, NaN/Inf, wrong shape), an observer that cannot write (OutputError) or a stop
+        ends the campaign with ``result.failure`` set and every completed iteration kept.
+        Configuration and target errors raise :class:`CampaignError` before anything is played.
+    """
+    cfg = config or CampaignConfig()
+    if not isinstance(cfg, CampaignConfig):
+        raise CampaignError(f"config: expected CampaignConfig, got {type(cfg).__name__}")
+    runner = CampaignRunner(rig, target, cfg, estimate=estimate, state=state, keep_histories=keep_histories,
+                            stop=stop)
+    return runner.run(observer)

@@ -1,0 +1,104 @@
+"""The impedance Z(f) on a record's FFT lines, stored only where it is non-zero.
+
+The campaign applies Z to whole records (d = Z e, eqs 13-14) and updates it with Broyden's
+method (eq 19). Z is zero above the control band, so only the record's first lines (up to
+the first FRF line above the band) are stored: for 24 channels x 30 min at 512 Hz that is
+about 91 000 of 461 313 lines. Shapes: ``lines`` is (L, N, M), mapping M response channels
+to N drive channels on the record lines ``numpy.fft.rfftfreq(num_samples, 1/fs)[:L]``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .frf import FrfEstimate, impedance, interpolate_lines
+from .ilc import apply_lines, broyden_lines
+
+
+class Impedance:
+    """Z(f) on the first ``lines.shape[0]`` FFT lines of a record of ``num_samples`` samples."""
+
+    def __init__(self, lines: np.ndarray, num_samples: int) -> None:
+        lines = np.asarray(lines)
+        if lines.ndim != 3 or not np.iscomplexobj(lines):
+            raise ValueError(f"impedance lines must be complex (L, N, M), got {lines.dtype} {lines.shape}")
+        total = int(num_samples) // 2 + 1
+        if lines.shape[0] > total:
+            raise ValueError(f"{lines.shape[0]} lines for a record of {num_samples} samples ({total} lines)")
+        self.lines = lines
+        self.num_samples = int(num_samples)
+
+    @property
+    def num_drives(self) -> int:
+        return int(self.lines.shape[1])
+
+    @property
+    def num_responses(self) -> int:
+        return int(self.lines.shape[2])
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.lines.nbytes)
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """Z x for a record ``x`` (num_samples x M): the search direction of eqs 13-14."""
+        if x.shape[0] != self.num_samples:
+            raise ValueError(f"record of {x.shape[0]} samples for an impedance of {self.num_samples}")
+        return apply_lines(self.lines, x)
+
+    def broyden_update(self, drive_step: np.ndarray, response_step: np.ndarray, *,
+                       min_relative_energy: float = 1e-4, min_cosine: float = 1e-3,
+                       max_relative_correction: float = np.inf) -> np.ndarray:
+        """Eq 19 in place with s = FFT(drive_step), dy = FFT(response_step); returns the updated lines' mask.
+
+        See :func:`ilc_drivefile.core.ilc.broyden_lines` for the lines skipped.
+        """
+        n = self.lines.shape[0]
+        s = np.fft.rfft(drive_step, axis=0)[:n].astype(self.lines.dtype, copy=False)
+        dy = np.fft.rfft(response_step, axis=0)[:n].astype(self.lines.dtype, copy=False)
+        return broyden_lines(self.lines, s, dy, min_relative_energy=min_relative_energy, min_cosine=min_cosine,
+                             max_relative_correction=max_relative_correction)
+
+    def copy(self) -> "Impedance":
+        return Impedance(self.lines.copy(), self.num_samples)
+
+    def full_lines(self) -> np.ndarray:
+        """Z on every line of the record (zeros above the stored ones); for tests and plots."""
+        out = np.zeros((self.num_samples // 2 + 1,) + self.lines.shape[1:], dtype=self.lines.dtype)
+        out[:self.lines.shape[0]] = self.lines
+        return out
+
+
+def record_impedance(estimate: FrfEstimate, *, band: tuple[float, float], sample_rate: float,
+                     num_samples: int, rcond: float = 1e-3, dtype: type = np.complex128) -> Impedance:
+    """Z = G^+ (eq 2, scaled truncated SVD) from an FRF estimate, on a record's FFT lines.
+
+    Parameters
+    ----------
+    estimate : FrfEstimate
+        The identified FRF (H1) on its own lines.
+    band : (float, float)
+        Control band, Hz: Z is zero above it and held quasi-static below (see
+        :func:`ilc_drivefile.core.frf.impedance`).
+    sample_rate : float
+        Hz.
+    num_samples : int
+        Length of the records Z will be applied to.
+    rcond : float
+        SVD truncation relative to the largest singular value of each line.
+    dtype : numpy complex type
+        complex128 (default) or complex64 (half the memory).
+
+    Returns
+    -------
+    Impedance
+        Z linearly interpolated from the FRF lines onto the record's lines below the first
+        FRF line above the band (every line above is zero).
+    """
+    z = impedance(estimate.frf, estimate.freqs, band=band, drive_scale=estimate.drive_rms,
+                  response_scale=estimate.response_rms, rcond=rcond)
+    above = estimate.freqs[estimate.freqs > band[1]]
+    f_zero = float(above[0]) if above.size else np.inf
+    record_freqs = np.fft.rfftfreq(int(num_samples), 1.0 / float(sample_rate))
+    stored = int(np.searchsorted(record_freqs, f_zero, side="left"))
+    lines = interpolate_lines(estimate.freqs, z, record_freqs[:stored]).astype(dtype, copy=False)
+    return Impedance(lines, num_samples)

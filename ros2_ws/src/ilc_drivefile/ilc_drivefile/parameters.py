@@ -1,0 +1,194 @@
+"""The ``iterate`` parameters: one table (name, default, type, meaning, check) and its validation.
+
+ROS-free, so the same checks run in the node and in tests: :func:`settings_from_values`
+turns a ``{name: value}`` mapping (what the node's parameters hold) into
+:class:`IterateSettings` or raises :class:`ParameterError` naming the parameter and the
+reason in one line. An integer given for a float parameter is taken as that float; a float
+with an integral value is taken for an integer parameter; every number must be finite and in
+range. Checks that need the rig (the band against its Nyquist frequency, the noise against
+its limits) are made once the rig is known, still before anything is played or written.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Optional
+
+from .core.campaign import METHODS, QNILC_PRESETS, CampaignConfig, CampaignError
+
+Check = Callable[[Any], Optional[str]]
+
+
+class ParameterError(ValueError):
+    """A bad parameter value: ``str()`` is ``parameter <name>: <reason>``."""
+
+    def __init__(self, name: str, reason: str) -> None:
+        self.name = name
+        self.reason = reason
+        super().__init__(f"parameter {name}: {reason}")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One row of the parameter table."""
+
+    name: str
+    default: Any
+    description: str
+    check: Optional[Check] = None
+
+    @property
+    def kind(self) -> type:
+        return type(self.default)
+
+
+def _range(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Check:
+    def check(v: Any) -> Optional[str]:
+        ok_lo = v > lo if lo_open else v >= lo
+        ok_hi = v < hi if hi_open else v <= hi
+        if ok_lo and ok_hi:
+            return None
+        return (f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}, "
+                f"got {_plain(v)}")
+    return check
+
+
+def _one_of(choices: tuple[str, ...]) -> Check:
+    def check(v: Any) -> Optional[str]:
+        return None if v in choices else f"must be one of {', '.join(choices)}, got {v!r}"
+    return check
+
+
+def _non_empty(v: Any) -> Optional[str]:
+    return None if str(v).strip() else "must not be empty"
+
+
+def _channel_map(v: Any) -> Optional[str]:
+    for item in filter(None, (s.strip() for s in str(v).split(","))):
+        if item.count("=") != 1 or not all(p.strip() for p in item.split("=")):
+            return f"expected 'target=rig,...', got {item!r}"
+    return None
+
+
+#: the parameter table; the README's table of ``iterate`` parameters states the same
+PARAMETERS: tuple[Param, ...] = (
+    Param("target_file", "", "target time history (.rsp/.tim/.drv RPC III or .csv); empty = the embedded default"),
+    Param("sample_rate", 0.0, "sample rate of a CSV target without a time column, Hz; 0 = from the file",
+          _range(0.0, 1e6)),
+    Param("channel_map", "", "target-to-rig channel mapping 'target=rig,...'; empty = match by name", _channel_map),
+    Param("method", "qnilc", f"update method: {' or '.join(METHODS)}", _one_of(METHODS)),
+    Param("variant", "fast", f"QNILC preset: {', '.join(QNILC_PRESETS)}", _one_of(tuple(QNILC_PRESETS))),
+    Param("gain", 0.5, "classical learning gain alpha (eq 3)", _range(0.0, 2.0, lo_open=True)),
+    Param("max_iterations", 10, "iteration playouts after the initial one", _range(0, 1000)),
+    Param("tolerance_pct", 1.0, "stop when every channel's relative RMS error (eq 39) is below this, %",
+          _range(0.0, 100.0, lo_open=True)),
+    Param("initial_level", 0.1, "initial drive u0 = level * Z r (10 % for specimen safety)",
+          _range(0.0, 1.0, lo_open=True)),
+    Param("identification_s", 64.0, "length of the white-pink identification noise, s",
+          _range(0.0, 86400.0, lo_open=True)),
+    Param("identification_level", 0.1, "identification noise RMS as a fraction of the rig's drive limits",
+          _range(0.0, 1.0, lo_open=True)),
+    Param("band_low_hz", 0.25, "lower edge of the excitation band; below it Z is held at its quasi-static value, Hz",
+          _range(0.0, 1e5)),
+    Param("band_high_hz", 50.0, "upper edge of the excitation and correction band, Hz (Z = 0 above)",
+          _range(0.0, 1e5, lo_open=True)),
+    Param("nfft", 1024, "H1 segment length (frequency resolution sample_rate/nfft)", _range(16, 1 << 22)),
+    Param("step", 0.1, "QNILC estimating step lambda (eq 22)", _range(0.0, 1.0, lo_open=True)),
+    Param("output_dir", "runs", "where run directories <stamp>/ and the link latest go", _non_empty),
+    Param("seed", 0, "seed of the identification noise", _range(0, 2**63 - 1)),
+    Param("rig_timeout_s", 10.0, "how long to wait for the rig's status at start, s",
+          _range(0.0, 86400.0, lo_open=True)),
+    Param("response_timeout_s", 60.0, "how long to wait for a response beyond the drive's own duration, s",
+          _range(0.0, 86400.0, lo_open=True)),
+    Param("save_iteration_drives", False, "also write every iteration's drive into the run directory"),
+)
+PARAMETER_TABLE: dict[str, Param] = {p.name: p for p in PARAMETERS}
+
+
+@dataclass(frozen=True)
+class IterateSettings:
+    """Everything ``iterate`` was asked to do, checked."""
+
+    config: CampaignConfig
+    target_file: str
+    sample_rate: float
+    channel_map: str
+    variant: str
+    output_dir: str
+    rig_timeout_s: float
+    response_timeout_s: float
+    save_iteration_drives: bool
+    values: dict[str, Any]           # the parameter values as given (converted), for the record
+
+    def channel_mapping(self) -> Optional[dict[str, str]]:
+        """``channel_map`` as ``{target_name: rig_name}``, or None when empty."""
+        items = [s.strip() for s in self.channel_map.split(",") if s.strip()]
+        if not items:
+            return None
+        return {a.strip(): b.strip() for a, b in (item.split("=", 1) for item in items)}
+
+
+def _plain(v: Any) -> str:
+    return repr(float(v)) if isinstance(v, float) else repr(v)
+
+
+def convert(param: Param, value: Any) -> Any:
+    """``value`` as the parameter's type; ParameterError if it cannot be one."""
+    kind, name = param.kind, param.name
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ParameterError(name, f"must be true or false, got {value!r}")
+    if kind is str:
+        if isinstance(value, (str, int, float)) and not isinstance(value, bool):
+            return str(value)
+        raise ParameterError(name, f"must be a string, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(name, f"must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ParameterError(name, f"must be a finite number, got {_plain(value)}")
+    if kind is int:
+        if isinstance(value, float) and not value.is_integer():
+            raise ParameterError(name, f"must be an integer, got {_plain(value)}")
+        return int(value)
+    return float(value)
+
+
+def settings_from_values(values: dict[str, Any]) -> IterateSettings:
+    """Check and convert the parameter values (missing ones take their defaults)."""
+    unknown = sorted(set(values) - set(PARAMETER_TABLE))
+    if unknown:
+        raise ParameterError(unknown[0], "unknown parameter")
+    v: dict[str, Any] = {}
+    for p in PARAMETERS:
+        v[p.name] = convert(p, values.get(p.name, p.default))
+        problem = p.check(v[p.name]) if p.check is not None else None
+        if problem:
+            raise ParameterError(p.name, problem)
+    if v["band_high_hz"] <= v["band_low_hz"]:
+        raise ParameterError("band_high_hz", f"must be above band_low_hz ({v['band_low_hz']:g}), "
+                             f"got {v['band_high_hz']:g}")
+    qnilc = QNILC_PRESETS[v["variant"]]
+    try:
+        config = CampaignConfig(
+            method=v["method"], gain=v["gain"], qnilc=replace(qnilc, step=v["step"]),
+            max_iterations=v["max_iterations"], tolerance_pct=v["tolerance_pct"], initial_level=v["initial_level"],
+            band=(v["band_low_hz"], v["band_high_hz"]), identification_s=v["identification_s"],
+            identification_level=v["identification_level"], nfft=v["nfft"], seed=v["seed"])
+    except CampaignError as exc:   # a combination the table's checks do not see
+        raise ParameterError(str(exc).split(":", 1)[0], str(exc).split(":", 1)[-1].strip()) from None
+    return IterateSettings(config=config, target_file=v["target_file"], sample_rate=v["sample_rate"],
+                           channel_map=v["channel_map"], variant=v["variant"], output_dir=v["output_dir"],
+                           rig_timeout_s=v["rig_timeout_s"], response_timeout_s=v["response_timeout_s"],
+                           save_iteration_drives=v["save_iteration_drives"], values=v)
+
+
+def check_for_rig(settings: IterateSettings, sample_rate: float) -> None:
+    """The checks that need the rig's sample rate: the band must lie below its Nyquist frequency."""
+    nyquist = 0.5 * float(sample_rate)
+    band = settings.config.band
+    if band[1] >= nyquist:
+        raise ParameterError("band_high_hz", f"{band[1]:g} Hz is not below the rig's Nyquist frequency "
+                             f"{nyquist:g} Hz (sample rate {float(sample_rate):g} Hz)")
+    if settings.sample_rate and abs(settings.sample_rate - sample_rate) > 1e-6 * sample_rate:
+        raise ParameterError("sample_rate", f"{settings.sample_rate:g} Hz, the rig runs at {float(sample_rate):g} Hz")
