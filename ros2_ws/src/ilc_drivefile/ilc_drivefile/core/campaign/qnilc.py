@@ -23,7 +23,7 @@ from ..ilc import apply_gains, band_lines, gains_from_pair, search_direction
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .context import CampaignContext
 from .state import CampaignState
-from .strategy import Outcome, PlayoutRequest
+from .strategy import Outcome, PlayoutRequest, scaled_request
 
 MAX_PLAYS_PER_STEP = 3
 
@@ -70,18 +70,32 @@ class QnilcStrategy:
         return PlayoutRequest("iteration", state.iteration + 1, state.drive + self.rule.apply(mem.direction, mem.gains))
 
     # -- the strategy interface ------------------------------------------------------------
-    def start(self, ctx: CampaignContext, state: CampaignState) -> None:
-        """u0 = level Z r was an estimating step along d0 = Z r from rest: its gain is free."""
+    def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
+        """u0 = level Z r was an estimating step along d0 = Z r from rest: its gain is free.
+
+        Not when the campaign started from a given drive (``from_rest`` False).
+        """
         assert state.drive is not None and state.response is not None and state.impedance is not None
         mem = state.memory
         mem.e0_total = ctx.total_error(state.response)
-        if not self.opt.initial_estimate:
+        if not self.opt.initial_estimate or not from_rest:
             return
         level = ctx.config.initial_level
         d0 = search_direction(state.impedance, ctx.target_ext) * ctx.taper[:, None]
         alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]))
         self._broyden(state, state.drive, state.response)
         mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, np.maximum(alpha - level, 0.0), alpha
+
+    def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
+                scale: float) -> PlayoutRequest:
+        """A step kept inside the rig's limits: the gains (or lambda) it plays shrink with it."""
+        mem = state.memory
+        if request.purpose == "estimating":
+            mem.lam *= scale
+        else:
+            assert mem.gains is not None and mem.equiv is not None
+            mem.gains, mem.equiv = mem.gains * scale, mem.equiv * scale
+        return scaled_request(state, request, scale)
 
     def next_playout(self, ctx: CampaignContext, state: CampaignState) -> Optional[PlayoutRequest]:
         mem = state.memory

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 
@@ -126,6 +126,9 @@ class Observer:
     def checkpoint(self, state: "CampaignState") -> None:
         """The campaign state after a playout: enough to continue exactly from here."""
 
+    def step_limited(self, purpose: str, iteration: int, limit: Any, channel: str) -> None:
+        """A step was scaled back (``limit.scale``) to keep a ``limit.kind`` limit of ``channel``."""
+
 
 class Observers(Observer):
     """Fan-out of the hooks to several observers, in order.
@@ -160,3 +163,6 @@ class Observers(Observer):
 
     def checkpoint(self, state: "CampaignState") -> None:
         self._call("checkpoint", state)
+
+    def step_limited(self, purpose: str, iteration: int, limit: Any, channel: str) -> None:
+        self._call("step_limited", purpose, iteration, limit, channel)

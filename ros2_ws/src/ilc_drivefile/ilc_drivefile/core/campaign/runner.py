@@ -19,6 +19,7 @@ from .config import CampaignConfig, CampaignError
 from .context import CampaignContext, make_context
 from .identify import (campaign_impedance, check_noise_within_limits, drive_channel_count, estimate_from_playout,
                        identification_noise, identification_rms)
+from .limits import LimitGuard, LimitScale
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
 from .results import CampaignResult, Failure, IterationRecord, Observer, Observers, Playout
@@ -26,6 +27,8 @@ from .state import CampaignState
 from .strategy import ClassicalStrategy, PlayoutRequest, UpdateStrategy
 
 StopCheck = Callable[[], Optional[str]]
+#: a step the limits scale below this fraction is not played: the campaign stops there
+MIN_LIMIT_SCALE = 0.02
 
 
 def make_strategy(config: CampaignConfig, ctx: CampaignContext) -> UpdateStrategy:
@@ -44,7 +47,8 @@ class CampaignRunner:
 
     def __init__(self, rig: Rig, target: np.ndarray, config: CampaignConfig, *,
                  estimate: Optional[FrfEstimate] = None, state: Optional[CampaignState] = None,
-                 keep_histories: bool = False, stop: Optional[StopCheck] = None) -> None:
+                 keep_histories: bool = False, stop: Optional[StopCheck] = None,
+                 initial_drive: Optional[np.ndarray] = None) -> None:
         """Check everything that can be checked before a playout (CampaignError otherwise)."""
         self.cfg = config
         self.rig = rig
@@ -61,6 +65,8 @@ class CampaignRunner:
         if self.state.phase == "identify":
             self.noise = self._identification_noise(rig)   # checked before anything is played
         self.num_drives = self._num_drives(rig)
+        self.initial_drive = self._check_initial_drive(initial_drive)
+        self.guard = LimitGuard(getattr(rig, "drive_limits", None), getattr(rig, "response_limits", None))
 
     # -- set-up (everything checked before the first playout) ----------------------------
     def _new_state(self, estimate: Optional[FrfEstimate]) -> CampaignState:
@@ -104,7 +110,53 @@ class CampaignRunner:
             return n
         return int(self.noise.shape[1]) if self.noise is not None else drive_channel_count(rig, default=m)
 
+    def _check_initial_drive(self, drive: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """A given first drive: as played (target plus lead-in/out) or the target section only."""
+        if drive is None:
+            return None
+        u = np.asarray(drive, dtype=np.float64)
+        n, sec = self.ctx.num_samples, self.ctx.target.shape[0]
+        if u.ndim != 2 or u.shape[1] != self.num_drives or u.shape[0] not in (n, sec):
+            raise CampaignError(f"initial drive: shape {u.shape}, expected ({n}, {self.num_drives}) as played "
+                                f"or ({sec}, {self.num_drives}) for the target section")
+        if not np.all(np.isfinite(u)):
+            raise CampaignError("initial drive: contains NaN or Inf")
+        if u.shape[0] == sec and n != sec:
+            full = np.zeros((n, self.num_drives))
+            full[self.ctx.section] = u
+            u = full * self.ctx.taper[:, None]
+        limits = getattr(self.rig, "drive_limits", None)
+        if limits is not None and len(limits) == u.shape[1]:
+            over = np.flatnonzero(np.max(np.abs(u), axis=0) > np.asarray(limits, dtype=np.float64))
+            if over.size:
+                c = int(over[0])
+                raise CampaignError(f"initial drive: drive channel {c + 1} peaks at {np.abs(u[:, c]).max():.6g}, "
+                                    f"beyond the rig's limit {float(limits[c]):.6g}")
+        return u
+
     # -- one playout ------------------------------------------------------------------------
+    def _limit(self, request: PlayoutRequest) -> Optional[PlayoutRequest]:
+        """The request kept inside the rig's limits (None: the step would have to vanish)."""
+        st = self.state
+        now = st.drive if st.drive is not None else np.zeros_like(request.drive)
+        if st.estimate is not None and self.guard.response_limits is not None and self.guard._frf_lines is None:
+            self.guard.use_estimate(st.estimate, self.ctx.sample_rate, self.ctx.num_samples, self.cfg.band)
+        lim = self.guard.check(now, request.drive, st.response)
+        if not lim.limited:
+            return request
+        self.obs.step_limited(request.purpose, request.iteration, lim, self._channel_name(lim))
+        if lim.scale < MIN_LIMIT_SCALE:
+            st.finish(f"limit: the {request.purpose} step of iteration {request.iteration} would cross the "
+                      f"{lim.kind} limit of {self._channel_name(lim)} (scale {lim.scale:.3g})")
+            return None
+        return self.strategy.rescale(self.ctx, st, request, lim.scale)
+
+    def _channel_name(self, lim: LimitScale) -> str:
+        names = getattr(self.rig, "drive_channels" if lim.kind == "drive" else "response_channels", None)
+        if names is not None and 0 <= lim.channel < len(names):
+            return str(names[lim.channel])
+        return f"{lim.kind} channel {lim.channel + 1}"
+
     def _play(self, purpose: str, iteration: int, drive: np.ndarray) -> Playout:
         reason = self.stop()
         if reason:
@@ -155,17 +207,26 @@ class CampaignRunner:
         assert st.estimate is not None
         if st.impedance is None:
             st.impedance = campaign_impedance(st.estimate, self.cfg, ctx.sample_rate, ctx.num_samples)
-        u0 = self.cfg.initial_level * search_direction(st.impedance, ctx.target_ext) * ctx.taper[:, None]
+        if self.initial_drive is not None:
+            u0 = self.initial_drive
+        else:
+            u0 = self.cfg.initial_level * search_direction(st.impedance, ctx.target_ext) * ctx.taper[:, None]
+            req = self._limit(PlayoutRequest("initial", 0, u0))
+            if req is None:
+                return
+            u0 = req.drive
         pl = self._play("initial", 0, u0)
         st.drive, st.response, st.iteration, st.phase = u0, pl.response, 0, "iterate"
         self._done(pl)
-        self.strategy.start(ctx, st)
+        self.strategy.start(ctx, st, from_rest=self.initial_drive is None)
         self._accept(0, float("nan"))
 
     def _iterate_once(self) -> None:
         req: Optional[PlayoutRequest] = self.strategy.next_playout(self.ctx, self.state)
+        if req is not None:
+            req = self._limit(req)
         if req is None:
-            return                                   # the strategy finished the state (no descent)
+            return                                   # no descent, or the limits leave no step
         pl = self._play(req.purpose, req.iteration, req.drive)
         outcome = self.strategy.on_response(self.ctx, self.state, req, pl.response)
         pl.purpose = outcome.purpose
@@ -215,7 +276,7 @@ class CampaignRunner:
 def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] = None,
                  observer: Optional[Observer] = None, estimate: Optional[FrfEstimate] = None, *,
                  state: Optional[CampaignState] = None, keep_histories: bool = False,
-                 stop: Optional[StopCheck] = None) -> CampaignResult:
+                 stop: Optional[StopCheck] = None, initial_drive: Optional[np.ndarray] = None) -> CampaignResult:
     """Develop a drive file for ``target`` (samples x channels) on ``rig``.
 
     Identification (white-pink noise, H1), impedance by SVD (eq 2), initial drive
@@ -243,6 +304,9 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
     stop : callable
         Called before every playout; a non-empty string it returns stops the campaign
         (failure kind ``stopped``). Also consulted when the rig fails, to tell an abort.
+    initial_drive : ndarray
+        Play this first (a drive developed earlier: as played, or the target section only)
+        instead of u0 = level Z r; it must be inside the rig's drive limits.
 
     Returns
     -------
@@ -251,10 +315,13 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
         (raises, NaN/Inf, wrong shape), an observer that cannot write (OutputError) or a stop
         ends the campaign with ``result.failure`` set and every completed iteration kept.
         Configuration and target errors raise :class:`CampaignError` before anything is played.
+        A drive that would cross the rig's ``drive_limits`` (or whose response predicted
+        through the FRF would cross its ``response_limits``) is scaled back before it is
+        played (observer hook ``step_limited``), or the campaign stops there.
     """
     cfg = config or CampaignConfig()
     if not isinstance(cfg, CampaignConfig):
         raise CampaignError(f"config: expected CampaignConfig, got {type(cfg).__name__}")
     runner = CampaignRunner(rig, target, cfg, estimate=estimate, state=state, keep_histories=keep_histories,
-                            stop=stop)
+                            stop=stop, initial_drive=initial_drive)
     return runner.run(observer)

@@ -26,6 +26,7 @@ class PlayoutRequest:
     purpose: str
     iteration: int
     drive: np.ndarray
+    scale: float = 1.0      # < 1: the step was scaled back to keep the drive inside the rig's limits
 
 
 @dataclass(frozen=True)
@@ -46,11 +47,15 @@ class UpdateStrategy(Protocol):
 
     name: str
 
-    def start(self, ctx: CampaignContext, state: CampaignState) -> None:
-        """Called once, after the initial playout (k = 0) was accepted."""
+    def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
+        """Called once, after the initial playout (k = 0) was accepted; ``from_rest``: it was level Z r."""
 
     def next_playout(self, ctx: CampaignContext, state: CampaignState) -> Optional[PlayoutRequest]:
         """The next drive to play, or None after ``state.finish(reason)`` when there is no descent."""
+
+    def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
+                scale: float) -> PlayoutRequest:
+        """``request`` with its step from ``state.drive`` scaled by ``scale`` (0 < scale < 1)."""
 
     def on_response(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
                     response: np.ndarray) -> Outcome:
@@ -65,8 +70,12 @@ class ClassicalStrategy:
     def __init__(self, gain: float) -> None:
         self.gain = float(gain)
 
-    def start(self, ctx: CampaignContext, state: CampaignState) -> None:
+    def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
         return None
+
+    def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
+                scale: float) -> PlayoutRequest:
+        return scaled_request(state, request, scale)
 
     def next_playout(self, ctx: CampaignContext, state: CampaignState) -> Optional[PlayoutRequest]:
         assert state.drive is not None and state.response is not None and state.impedance is not None
@@ -76,4 +85,11 @@ class ClassicalStrategy:
     def on_response(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
                     response: np.ndarray) -> Outcome:
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
-        return Outcome("iteration", accepted=True, gain=self.gain)
+        return Outcome("iteration", accepted=True, gain=self.gain * request.scale)
+
+
+def scaled_request(state: CampaignState, request: PlayoutRequest, scale: float) -> PlayoutRequest:
+    """The request whose step u - u_k is scaled by ``scale`` (the step from rest when no u_k)."""
+    base = state.drive if state.drive is not None else np.zeros_like(request.drive)
+    return PlayoutRequest(request.purpose, request.iteration, base + scale * (request.drive - base),
+                          scale=request.scale * scale)
