@@ -82,7 +82,7 @@ def test_iterate_against_rig_sim_in_another_process(tmp_path: Path):
     ks = [it["k"] for it in summary["iterations"]]
     assert ks == list(range(len(ks)))
     assert max(summary["iterations"][-1]["rms_error_pct"]) < summary["tolerance_pct"]
-    assert (tmp_path / "latest" / "drive_final.rsp").is_file()
+    assert (tmp_path / "latest" / "drive_final.drv").is_file()
     assert (tmp_path / "latest" / "drive_final.csv").is_file()
 
 

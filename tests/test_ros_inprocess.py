@@ -113,9 +113,9 @@ def test_run_iterate_publishes_target_and_reports_and_writes_the_run(ros, tmp_pa
     assert targets[0].kind == TimeHistory.KIND_TARGET and len(targets[0].channels) == 3
     assert (tmp_path / "latest" / "campaign.mcap").stat().st_size > 0
     from ilc_drivefile.core.files import read_time_history
-    final = read_time_history(tmp_path / "latest" / "drive_final.rsp")
+    final = read_time_history(tmp_path / "latest" / "drive_final.drv")
     for it in summary["iterations"]:
-        for ext in (".rsp", ".csv"):
+        for ext in (".drv", ".csv"):
             assert (tmp_path / "latest" / f"drive_k{it['k']:02d}{ext}").is_file()
     last = read_time_history(tmp_path / "latest" / f"drive_k{summary['iterations'][-1]['k']:02d}.csv")
     np.testing.assert_allclose(final.data, last.data, rtol=1e-6, atol=1e-6 * np.abs(last.data).max())
@@ -141,6 +141,9 @@ class InProcessRig:
 
     def wait_for_rig(self, timeout_s):
         return self.info
+
+    def topic(self, relative):
+        return f"/inprocess/{relative}"
 
     def play(self, drive, purpose="", iteration=-1):
         self.calls += 1
@@ -169,5 +172,5 @@ def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, 
     summary = json.loads((run / "summary.json").read_text())
     assert [it["k"] for it in summary["iterations"]] == [0, 1]
     assert summary["failed"] and summary["failure"]["kind"] == "rig"
-    assert (run / "drive_final.rsp").is_file() and (run / "report.md").is_file()
+    assert (run / "drive_final.drv").is_file() and (run / "report.md").is_file()
     assert "Traceback" not in out.getvalue() + err.getvalue()

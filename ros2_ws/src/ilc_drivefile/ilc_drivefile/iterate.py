@@ -1,9 +1,10 @@
 """``ros2 run ilc_drivefile iterate``: develop a drive file on a rig reached over ROS 2.
 
-Composes the pieces in data-flow order: parameters (checked) -> target (read, matched to the
-rig) -> the campaign runner (checked against the rig before anything is played) -> the run
-directory (made only then) with its record -> the campaign -> the outputs, final drive first
-and ``summary.json`` last. Exit status: see :class:`ExitCode` (README: "Exit status").
+Composes the pieces in data-flow order: parameters (the node checks them) -> every check
+before anything is played or written (:mod:`.preparation`) -> the run directory (made, or
+reopened to resume) with its record and checkpoints -> the campaign -> the outputs, final
+drive first and ``summary.json`` last (:mod:`.outputs`). SIGINT/SIGTERM abort the playout in
+flight and write the outputs. Exit status: :class:`ExitCode` (README: "Exit status").
 """
 from __future__ import annotations
 
@@ -14,21 +15,21 @@ from typing import Any, Optional, TextIO
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from .console import ConsoleObserver
 from .core.atomic import OutputError
-from .core.campaign import CampaignError, CampaignResult, CampaignRunner, IterationRecord, Observer, Observers
-from .core.files import check_against_rig, read_time_history
-from .core.records import InputError, TimeHistory
-from .core.targets import default_target
-from .node import IlcNode, ReportPublisher
-from .parameters import IterateSettings, ParameterError, check_for_rig
-from .recording import CampaignRecording
-from .ros_rig import RigError, RigInfo
-from .rundir import LAYOUT, RunDirectory, check_output_dir
-from .summary import summary_dict
+from .core.campaign import CampaignError, CampaignResult, Observer, Observers
+from .core.records import InputError
 from .mcap_log import foxglove_layout
-from .report import write_report
+from .node import IlcNode, ReportPublisher
+from .outputs import IterationDrives, RunCheckpoint, rpc_options, write_final
+from .parameters import ParameterError
+from .preparation import Prepared, prepare
+from .recording import CampaignRecording
+from .ros_rig import RigError
+from .rundir import LAYOUT, RunDirectory
+from .stop import StopRequest
 
 
 class ExitCode(IntEnum):
@@ -44,7 +45,6 @@ class ExitCode(IntEnum):
 
 
 EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_RIG, EXIT_OUTPUT = 0, 1, 2, 3, 4
-_FAILURE_EXIT = {"rig": ExitCode.RIG, "output": ExitCode.OUTPUT, "stopped": ExitCode.SIGINT}
 
 
 def error(err: TextIO, message: Any) -> None:
@@ -52,150 +52,119 @@ def error(err: TextIO, message: Any) -> None:
     print(f"iterate: error: {message}", file=err, flush=True)
 
 
-def load_target(settings: IterateSettings) -> TimeHistory:
-    """The target file of the settings (RPC III or CSV), or the embedded default when empty."""
-    if not settings.target_file:
-        return default_target()
-    return read_time_history(settings.target_file, settings.sample_rate or None)
-
-
-class IterationDrives(Observer):
-    """Writes every accepted iteration's drive into the run directory as it comes."""
-
-    def __init__(self, run: RunDirectory, info: RigInfo) -> None:
-        self.run = run
-        self.info = info
-
-    def iteration_done(self, record: IterationRecord, converged: bool) -> None:
-        if record.drive is not None:
-            self.run.write_drive(f"drive_k{record.iteration:02d}", drive_history(record.drive, self.info, "drive"))
-
-
-def drive_history(data, info: RigInfo, source: str) -> TimeHistory:
-    return TimeHistory(data=data, sample_rate=info.sample_rate, channel_names=tuple(info.drive_channels),
-                       units=tuple(info.drive_units), source=source)
-
-
-def prepare(node: IlcNode, err: TextIO) -> tuple[int, Optional[tuple[TimeHistory, RigInfo, CampaignRunner]]]:
-    """Every check before anything is played or written: (exit status, what the campaign needs)."""
-    s = node.settings
+def checked(node: IlcNode, err: TextIO, stop: Optional[StopRequest]) -> tuple[int, Optional[Prepared]]:
+    """:func:`.preparation.prepare` with its exceptions turned into one line and an exit status."""
     try:
-        check_output_dir(s.output_dir)
-        target = load_target(s)
-        info = node.rig.wait_for_rig(s.rig_timeout_s)
-        target = check_against_rig(target, info.response_channels, info.sample_rate, s.channel_mapping())
-        check_for_rig(s, info.sample_rate)
-        runner = CampaignRunner(node.rig, target.data, s.config)
+        return ExitCode.CONVERGED, prepare(node.rig, node.settings, stop)
     except OutputError as exc:
         error(err, f"output_dir: {exc}")
         return ExitCode.OUTPUT, None
-    except (InputError, ParameterError) as exc:
+    except (InputError, ParameterError, CampaignError) as exc:
         error(err, exc)
-        return ExitCode.BAD_INPUT, None
-    except CampaignError as exc:
-        error(err, f"parameter {exc}")
         return ExitCode.BAD_INPUT, None
     except RigError as exc:
         error(err, exc)
         return ExitCode.RIG, None
-    return ExitCode.CONVERGED, (target, info, runner)
+
+
+def open_run(p: Prepared) -> RunDirectory:
+    """A new run directory with its layout, or the resumed one reopened."""
+    if p.resume_dir is not None:
+        return RunDirectory.reopen(p.resume_dir)
+    run = RunDirectory.create(p.settings.output_dir)
+    run.write_json(LAYOUT, foxglove_layout(list(p.target.channel_names), list(p.info.drive_channels)))
+    return run
 
 
 def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[Observer, ...] = (),
-                err: TextIO = sys.stderr) -> int:
+                err: TextIO = sys.stderr, stop: Optional[StopRequest] = None) -> int:
     """The whole job on a node that an executor spins on another thread; returns the exit status."""
-    s = node.settings
-    status, ready = prepare(node, err)
-    if ready is None:
+    status, p = checked(node, err, stop)
+    if p is None:
         return status
-    target, info, runner = ready
     try:
-        run = RunDirectory.create(s.output_dir)
-        run.write_json(LAYOUT, _layout(target, info))
+        run = open_run(p)
     except OutputError as exc:
         error(err, exc)
         return ExitCode.OUTPUT
+    s, info, target = p.settings, p.info, p.target
     node.get_logger().info(f"rig {info.name!r} at {info.sample_rate:g} Hz, target {target.source} "
                            f"({target.num_samples} samples x {target.num_channels}), method {s.config.method}"
-                           + (f" gain {s.config.gain:g}" if s.config.method == "classical" else
-                              f" variant {s.variant}") + f", output {run.path}")
+                           + (f" gain {s.config.gain:g}" if s.config.method == "classical" else f" variant {s.variant}")
+                           + (f", resuming {run.path}" if p.resume_dir else f", output {run.path}"))
     node.publish_target(target.data, target.sample_rate, list(target.channel_names), list(target.units))
     recording = CampaignRecording(node, run, target, info, out=out)
+    extra = {"parameters": s.values, "target_sha256": p.target_sha256, "campaign_id": node.campaign_id,
+             "rig": {"name": info.name, "drive_channels": info.drive_channels,
+                     "response_channels": info.response_channels, "sample_rate": info.sample_rate}}
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out),
-                          ReportPublisher(node, list(target.channel_names)),
-                          IterationDrives(run, info) if s.save_iteration_drives else None, *extra_observers)
+                          ReportPublisher(node, list(target.channel_names)), RunCheckpoint(run, s, info, extra),
+                          IterationDrives(run, info, rpc_options(s, info)) if s.save_iteration_drives else None,
+                          LimitReporter(node), *extra_observers)
     try:
-        result = runner.run(observers)
+        result = p.runner.run(observers)
     except BaseException:
         recording.close(None)
         raise
-    return finish(node, run, recording, result, target, info, out, err)
+    return finish(run, recording, result, p, out, err, stop)
 
 
-def _layout(target: TimeHistory, info: RigInfo) -> dict[str, Any]:
-    return foxglove_layout(list(target.channel_names), list(info.drive_channels))
+class LimitReporter(Observer):
+    """A step scaled back to keep the rig's limits: one warning through the logger."""
+
+    def __init__(self, node: IlcNode) -> None:
+        self.node = node
+
+    def step_limited(self, purpose: str, iteration: int, limit: Any, channel: str) -> None:
+        what = "predicted response" if limit.kind == "response" else "drive"
+        self.node.get_logger().warning(f"{purpose} k={iteration}: step scaled to {limit.scale:.3f} to keep the "
+                                       f"{what} of {channel} within its limit")
 
 
-def finish(node: IlcNode, run: RunDirectory, recording: CampaignRecording, result: CampaignResult,
-           target: TimeHistory, info: RigInfo, out: TextIO, err: TextIO) -> int:
-    """Write the outputs (final drive first, summary last) and say how the campaign ended."""
-    extra: dict[str, Any] = {"drive_channels": info.drive_channels, "drive_units": info.drive_units}
+def finish(run: RunDirectory, recording: CampaignRecording, result: CampaignResult, p: Prepared, out: TextIO,
+           err: TextIO, stop: Optional[StopRequest]) -> int:
+    """Write the outputs and say how the campaign ended; the exit status."""
     try:
-        if result.final_drive is not None:
-            run.write_drive("drive_final", drive_history(result.final_drive, info, "drive_final"))
-        extra["mcap"] = recording.close(result)
-        extra.update(_report(run, result, target, info))
-        run.write_summary(summary_dict(result, rig=info.name, channel_names=list(target.channel_names),
-                                       parameters=dict(node.settings.values), target_source=target.source,
-                                       extra=extra))
+        write_final(run, result, p.target, p.info, p.settings, recording.close)
     except OutputError as exc:
-        recording.close(result)
+        try:
+            recording.close(result)
+        except OSError:
+            pass
         run.remove_temporaries()
         error(err, f"{exc}; the run in {run.path} is incomplete (no summary.json)")
         return ExitCode.OUTPUT
     if result.failure is not None:
         error(err, f"campaign stopped: {result.stop_reason}; {len(result.iterations)} completed iterations "
-                   f"kept in {run.path}")
-        return _FAILURE_EXIT.get(result.failure.kind, ExitCode.RIG)
+                   f"kept in {run.path}" + ("; resume:=" + str(run.path) if result.failure.kind == "stopped" else ""))
+        if result.failure.kind == "stopped":
+            return stop.exit_code() if stop is not None else ExitCode.SIGINT
+        return ExitCode.OUTPUT if result.failure.kind == "output" else ExitCode.RIG
     print(f"iterate: {result.stop_reason}; {result.total_playouts} playouts "
           f"(+{result.playouts['identification']} identification); outputs in {run.path}", file=out, flush=True)
     return ExitCode.CONVERGED if result.converged else ExitCode.NOT_CONVERGED
 
 
-def _report(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo) -> dict[str, Any]:
-    """The report's figures and report.md; a figure that fails must not lose the run."""
-    try:
-        rep = write_report(run.path, result, target.data, info.sample_rate, list(target.channel_names),
-                           list(target.units), list(info.drive_channels), list(info.drive_units))
-    except OutputError:
-        raise
-    except Exception as exc:  # matplotlib failing on a figure
-        return {"report_error": f"{type(exc).__name__}: {exc}"}
-    report = rep.get("report", {})
-    run.outputs.extend(list(report.get("figures", {}).values()) + [report.get("markdown", "report.md")])
-    return rep
-
-
 def main(argv: Optional[list[str]] = None) -> int:
     args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
+    stop.install()
     node: Optional[IlcNode] = None
     executor = None
     spin = None
     try:
         try:
-            node = IlcNode()
+            node = IlcNode(stop=stop)
         except ParameterError as exc:
             error(sys.stderr, exc)
             return ExitCode.BAD_INPUT
+        stop.on_request(node.rig.wake)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin = threading.Thread(target=executor.spin, name="iterate-spin", daemon=True)
         spin.start()
-        return run_iterate(node)
-    except KeyboardInterrupt:
-        print("iterate: interrupted", file=sys.stderr, flush=True)
-        return ExitCode.SIGINT
+        return run_iterate(node, stop=stop)
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=2.0)

@@ -29,7 +29,7 @@ class IlcNode(Node):
     """
 
     def __init__(self, *, context=None, node_name: str = "ilc_drivefile", parameter_overrides=None,
-                 on_result=None) -> None:
+                 on_result=None, stop=None) -> None:
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [])
         for p in PARAMETERS:
             # dynamic typing: an integer given for a float is converted, not refused by rclpy
@@ -37,7 +37,9 @@ class IlcNode(Node):
                                                                           dynamic_typing=True, read_only=True))
         self.settings: IterateSettings = settings_from_values(
             {p.name: self.get_parameter(p.name).value for p in PARAMETERS})
-        self.rig = RosRig(self, response_timeout_s=self.settings.response_timeout_s, on_result=on_result)
+        s = self.settings
+        self.rig = RosRig(self, namespace=s.rig_namespace, rig_name=s.rig_name,
+                          response_timeout_s=s.response_timeout_s, on_result=on_result, stop=stop)
         self.pub_target = self.create_publisher(TimeHistory, TARGET_TOPIC, LATCHED)
         self.pub_report = self.create_publisher(IterationReport, REPORT_TOPIC, RELIABLE)
         self.campaign_id = self.rig.campaign_tag

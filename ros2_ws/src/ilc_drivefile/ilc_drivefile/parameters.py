@@ -101,6 +101,14 @@ PARAMETERS: tuple[Param, ...] = (
     Param("response_timeout_s", 60.0, "how long to wait for a response beyond the drive's own duration, s",
           _range(0.0, 86400.0, lo_open=True)),
     Param("save_iteration_drives", False, "also write every iteration's drive into the run directory"),
+    Param("rig_namespace", "", "namespace of the rig to use (e.g. /rig_a); empty = the only rig on the graph"),
+    Param("rig_name", "", "name of the rig to use when several share a namespace; empty = the only one"),
+    Param("resume", "", "continue the campaign of this run directory (or 'latest') where it stopped"),
+    Param("initial_drive_file", "", "start from this drive (.drv/.rsp RPC III or .csv) instead of u0 = level * Z r"),
+    Param("frf_from", "", "reuse the identification of an earlier run directory (or an frf.npz file): "
+          "no identification playout"),
+    Param("drive_format", "float", "drive files written: 'float' (RPC III FLOATING_POINT) or 'short' "
+          "(SHORT_INTEGER scaled to the rig's drive limits)", _one_of(("float", "short"))),
 )
 PARAMETER_TABLE: dict[str, Param] = {p.name: p for p in PARAMETERS}
 
@@ -118,6 +126,12 @@ class IterateSettings:
     rig_timeout_s: float
     response_timeout_s: float
     save_iteration_drives: bool
+    rig_namespace: str
+    rig_name: str
+    resume: str
+    initial_drive_file: str
+    frf_from: str
+    drive_format: str
     values: dict[str, Any]           # the parameter values as given (converted), for the record
 
     def channel_mapping(self) -> Optional[dict[str, str]]:
@@ -180,7 +194,9 @@ def settings_from_values(values: dict[str, Any]) -> IterateSettings:
     return IterateSettings(config=config, target_file=v["target_file"], sample_rate=v["sample_rate"],
                            channel_map=v["channel_map"], variant=v["variant"], output_dir=v["output_dir"],
                            rig_timeout_s=v["rig_timeout_s"], response_timeout_s=v["response_timeout_s"],
-                           save_iteration_drives=v["save_iteration_drives"], values=v)
+                           save_iteration_drives=v["save_iteration_drives"], rig_namespace=v["rig_namespace"],
+                           rig_name=v["rig_name"], resume=v["resume"], initial_drive_file=v["initial_drive_file"],
+                           frf_from=v["frf_from"], drive_format=v["drive_format"], values=v)
 
 
 def check_for_rig(settings: IterateSettings, sample_rate: float) -> None:

@@ -35,12 +35,13 @@ class CampaignRecording:
         run.outputs.append(MCAP)
         self._previous = node.rig.on_result
         node.rig.on_result = self._on_result
-        self.subs = [node.create_subscription(RigStatus, STATUS_TOPIC, self.logger.log_rig_status, LATCHED)]
+        self.subs = [node.create_subscription(RigStatus, node.rig.topic(STATUS_TOPIC), self.logger.log_rig_status,
+                                              LATCHED)]
         self.progress: Optional[ConsoleProgress] = None
         if progress:
             self.progress = ConsoleProgress(out=out)
-            self.subs.append(node.create_subscription(ForceBlock, STREAM_TOPIC, self.progress.on_force_block,
-                                                      STREAM))
+            self.subs.append(node.create_subscription(ForceBlock, node.rig.topic(STREAM_TOPIC),
+                                                      self.progress.on_force_block, STREAM))
         self._closed: Optional[dict[str, Any]] = None
 
     @property

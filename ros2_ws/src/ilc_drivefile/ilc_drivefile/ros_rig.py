@@ -1,9 +1,11 @@
 """A rig reached over ROS 2: the core's ``play(drive) -> response`` done with rig_msgs messages.
 
-The ILC side publishes ``rig/drive`` (rig_msgs/TimeHistory, addressed to the rig by
-``rig_name``) and waits for the ``rig/playout_result`` carrying the same id; the rig's
-``rig/status`` (rig_msgs/RigStatus) tells its name, channels, units, limits and sample rate.
-Any rig controller bridge that honours these topics (rig_contract.qos) can be iterated on.
+The ILC side finds the rig (its ``rig/status``, in any namespace), publishes ``rig/drive``
+(rig_msgs/TimeHistory addressed to the rig by ``rig_name``) and waits for the
+``rig/playout_result`` carrying the same id, while it watches the status heartbeat: a rig
+silent for three status periods is dead. On a stop request the playout in flight is
+aborted with the rig's ``rig/abort`` service. Any rig bridge that honours these topics
+(rig_contract.qos) can be iterated on.
 """
 from __future__ import annotations
 
@@ -20,10 +22,17 @@ from rig_contract.convert import channel_names, time_history_array, time_history
 from rig_contract.qos import DRIVE_TOPIC, LATCHED, RELIABLE, RESULT_TOPIC, RESULTS, STATUS_TOPIC
 from rig_msgs.msg import PlayoutResult, RigStatus, TimeHistory
 from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+ABORT_SERVICE = "rig/abort"
+#: how long after the first rig is seen the graph is watched for a second one, s
+DISCOVERY_GRACE_S = 1.0
+#: heartbeat periods of silence after which the rig is dead
+SILENT_PERIODS = 3.0
 
 
 class RigError(RuntimeError):
-    """The rig did not play a drive: missing, timed out, tripped or rejected (one-line message)."""
+    """The rig did not play a drive: missing, dead, timed out, tripped or rejected (one line)."""
 
 
 class RigTripped(RigError):
@@ -33,6 +42,10 @@ class RigTripped(RigError):
         self.channel = channel
         self.reason = reason
         super().__init__(f"rig tripped on {channel or 'an unnamed channel'}: {reason}")
+
+
+class RigAborted(RigError):
+    """The playout was aborted on request (a stop of the campaign)."""
 
 
 @dataclass(frozen=True)
@@ -47,35 +60,105 @@ class RigInfo:
     response_units: list[str]
     drive_limits: np.ndarray
     response_limits: np.ndarray
+    namespace: str = ""
+    kernel: str = ""
 
     @classmethod
-    def from_status(cls, st: RigStatus) -> "RigInfo":
+    def from_status(cls, st: RigStatus, namespace: str = "") -> "RigInfo":
         return cls(name=st.rig_name, sample_rate=float(st.sample_rate), drive_channels=list(st.drive_channels),
                    drive_units=list(st.drive_units), response_channels=list(st.response_channels),
                    response_units=list(st.response_units),
                    drive_limits=np.asarray(st.drive_limits, dtype=np.float64),
-                   response_limits=np.asarray(st.response_limits, dtype=np.float64))
+                   response_limits=np.asarray(st.response_limits, dtype=np.float64), namespace=namespace,
+                   kernel=str(getattr(st, "kernel", "")))
+
+
+def status_namespaces(node: Node) -> list[str]:
+    """Namespaces with a ``rig/status`` topic of type rig_msgs/RigStatus ("" for the root)."""
+    suffix = "/" + STATUS_TOPIC
+    out = []
+    for name, types in node.get_topic_names_and_types():
+        if name.endswith(suffix) and "rig_msgs/msg/RigStatus" in types:
+            out.append(name[:-len(suffix)])
+    return sorted(out)
+
+
+class Heartbeat:
+    """Arrival times of one rig's status messages, and whether it is still alive."""
+
+    def __init__(self) -> None:
+        self.last: Optional[float] = None
+        self.intervals: list[float] = []
+        self.stated_period = 0.0
+
+    def beat(self, stated_period: float) -> None:
+        now = time.monotonic()
+        if self.last is not None:
+            self.intervals = (self.intervals + [now - self.last])[-8:]
+        self.last = now
+        self.stated_period = float(stated_period) if stated_period and stated_period > 0 else 0.0
+
+    @property
+    def period(self) -> float:
+        """The period the rig states, else the longest recent interval and at least 1 s.
+
+        (A rig also publishes its status on every change of state, so short intervals say
+        nothing about the heartbeat.)
+        """
+        if self.stated_period > 0:
+            return self.stated_period
+        return max([1.0] + self.intervals)
+
+    def silent_for(self) -> float:
+        return 0.0 if self.last is None else time.monotonic() - self.last
+
+    def dead(self) -> bool:
+        return self.last is not None and self.silent_for() > SILENT_PERIODS * max(self.period, 0.05)
 
 
 class RosRig:
-    """Client side of the rig contract, created on an ILC node that an executor spins elsewhere."""
+    """Client side of the rig contract, created on an ILC node that an executor spins elsewhere.
 
-    def __init__(self, node: Node, *, response_timeout_s: float = 60.0, retries: int = 1,
-                 on_result: Optional[Callable[[TimeHistory, PlayoutResult], None]] = None) -> None:
+    ``namespace``: where the rig's topics are ("" = find the only rig on the graph);
+    ``rig_name``: which rig, when several share a namespace ("" = the only one).
+    """
+
+    def __init__(self, node: Node, *, namespace: str = "", rig_name: str = "", response_timeout_s: float = 60.0,
+                 retries: int = 1, on_result: Optional[Callable[[TimeHistory, PlayoutResult], None]] = None,
+                 stop: Optional[Callable[[], Optional[str]]] = None) -> None:
         self.node = node
+        self.namespace = _normalise(namespace)
+        self.rig_name = rig_name
         self.response_timeout_s = float(response_timeout_s)
         self.retries = int(retries)
         self.on_result = on_result
+        self.stop = stop or (lambda: None)
         self._cond = threading.Condition()
         self._results: dict[str, PlayoutResult] = {}
-        self._status: Optional[RigStatus] = None
+        self._statuses: dict[str, RigStatus] = {}
+        self.heartbeat = Heartbeat()
         self.info: Optional[RigInfo] = None
-        self.pub_drive = node.create_publisher(TimeHistory, DRIVE_TOPIC, RELIABLE)
-        self.sub_result = node.create_subscription(PlayoutResult, RESULT_TOPIC, self._on_result, RESULTS)
-        self.sub_status = node.create_subscription(RigStatus, STATUS_TOPIC, self._on_status, LATCHED)
         self.campaign_tag = uuid.uuid4().hex[:8]
         self._count = 0
         self.last_drive_id = ""           # id of the last drive the rig played to completion
+        self.pub_drive = None
+        self.connected_namespace: Optional[str] = None
+
+    # -- topics of the chosen rig ------------------------------------------------------------
+    def topic(self, relative: str) -> str:
+        """The full name of one of the rig's topics (``rig/status`` -> ``/rig_a/rig/status``)."""
+        ns = self.connected_namespace if self.connected_namespace is not None else self.namespace
+        return f"{ns}/{relative}" if ns else f"/{relative}"
+
+    def _connect(self, namespace: str) -> None:
+        if self.connected_namespace == namespace:
+            return
+        self.connected_namespace = namespace
+        n = self.node
+        self.pub_drive = n.create_publisher(TimeHistory, self.topic(DRIVE_TOPIC), RELIABLE)
+        self.sub_result = n.create_subscription(PlayoutResult, self.topic(RESULT_TOPIC), self._on_result, RESULTS)
+        self.sub_status = n.create_subscription(RigStatus, self.topic(STATUS_TOPIC), self._on_status, LATCHED)
+        self.abort_client = n.create_client(Trigger, self.topic(ABORT_SERVICE))
 
     # -- callbacks (executor thread) -------------------------------------------------------
     def _on_result(self, msg: PlayoutResult) -> None:
@@ -85,30 +168,79 @@ class RosRig:
 
     def _on_status(self, msg: RigStatus) -> None:
         with self._cond:
-            self._status = msg
+            self._statuses[msg.rig_name] = msg
+            if self.info is not None and msg.rig_name == self.info.name:
+                self.heartbeat.beat(getattr(msg, "status_period", 0.0))
+            self._cond.notify_all()
+
+    def wake(self) -> None:
+        """Wake a waiting ``play`` (a stop was requested)."""
+        with self._cond:
             self._cond.notify_all()
 
     @property
     def status(self) -> Optional[RigStatus]:
-        return self._status
+        return self._statuses.get(self.info.name) if self.info is not None else None
 
-    # -- connection ---------------------------------------------------------------------------
-    def wait_for_rig(self, timeout_s: float) -> RigInfo:
-        """Wait for the rig's status and for its drive subscription; RigError if none comes."""
-        deadline = time.monotonic() + timeout_s
+    # -- finding the rig -----------------------------------------------------------------------
+    def _choose_namespace(self, deadline: float) -> str:
+        if self.namespace:
+            return self.namespace
+        first_seen: Optional[float] = None
+        while True:
+            found = status_namespaces(self.node)
+            now = time.monotonic()
+            if found and first_seen is None:
+                first_seen = now
+            if len(found) > 1:
+                raise RigError(f"{len(found)} rigs visible, in namespaces {', '.join(repr(f or '/') for f in found)}: "
+                               "choose one with rig_namespace:=<namespace>")
+            if found and (now - first_seen >= DISCOVERY_GRACE_S or now >= deadline):
+                return found[0]
+            if now >= deadline:
+                raise RigError(f"no rig: no {STATUS_TOPIC} topic on the graph within the timeout "
+                               "(is rig_sim or the rig bridge running, on the same ROS_DOMAIN_ID?)")
+            time.sleep(0.05)
+
+    def _choose_status(self, deadline: float, timeout_s: float) -> RigStatus:
+        first: Optional[float] = None
         with self._cond:
-            while self._status is None:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise RigError(f"no rig: nothing on {self.sub_status.topic_name} within {timeout_s:g} s "
-                                   "(is rig_sim or the rig bridge running, on the same ROS_DOMAIN_ID?)")
-                self._cond.wait(min(left, 0.1))
-            st = self._status
+            while True:
+                now = time.monotonic()
+                names = sorted(self._statuses)
+                if names and first is None:
+                    first = now
+                if self.rig_name and self.rig_name in self._statuses:
+                    return self._statuses[self.rig_name]
+                if not self.rig_name and len(names) > 1:
+                    raise RigError(f"{len(names)} rigs share the namespace {self.connected_namespace or '/'!r}: "
+                                   f"{', '.join(map(repr, names))}; choose one with rig_name:=<name>")
+                if not self.rig_name and names and (now - first >= min(DISCOVERY_GRACE_S, 0.5) or now >= deadline):
+                    publishers = self.node.count_publishers(self.topic(STATUS_TOPIC))
+                    if publishers > 1:
+                        raise RigError(f"{publishers} rigs publish {self.topic(STATUS_TOPIC)} under the one name "
+                                       f"{names[0]!r}: give each its own rig_name or namespace")
+                    return self._statuses[names[0]]
+                if now >= deadline:
+                    seen = f"; it sees {', '.join(map(repr, names))}" if names else ""
+                    want = f" named {self.rig_name!r}" if self.rig_name else ""
+                    raise RigError(f"no rig{want}: nothing on {self.topic(STATUS_TOPIC)} within {timeout_s:g} s{seen}")
+                self._cond.wait(min(deadline - now, 0.1))
+
+    def wait_for_rig(self, timeout_s: float) -> RigInfo:
+        """Find the rig, wait for its status and its drive subscription; RigError if there is none
+        or more than one to choose from."""
+        deadline = time.monotonic() + timeout_s
+        self._connect(self._choose_namespace(deadline))
+        st = self._choose_status(deadline, timeout_s)
+        assert self.pub_drive is not None
         while self.pub_drive.get_subscription_count() == 0:
             if time.monotonic() > deadline:
                 raise RigError(f"no rig: nobody subscribes to {self.pub_drive.topic_name} within {timeout_s:g} s")
             time.sleep(0.05)
-        self.info = RigInfo.from_status(st)
+        with self._cond:
+            self.info = RigInfo.from_status(st, self.connected_namespace or "")
+            self.heartbeat.beat(getattr(st, "status_period", 0.0))
         return self.info
 
     def _require_info(self) -> RigInfo:
@@ -126,8 +258,17 @@ class RosRig:
         return self._require_info().drive_channels
 
     @property
+    def response_channels(self) -> list[str]:
+        return self._require_info().response_channels
+
+    @property
     def drive_limits(self) -> Optional[np.ndarray]:
         lim = self._require_info().drive_limits
+        return lim if lim.size else None
+
+    @property
+    def response_limits(self) -> Optional[np.ndarray]:
+        lim = self._require_info().response_limits
         return lim if lim.size else None
 
     @property
@@ -147,8 +288,10 @@ class RosRig:
         timeout = self.response_timeout_s + drive.shape[0] / info.sample_rate
         result = None
         for attempt in range(self.retries + 1):
+            self._check_alive(info, drive_id)
+            assert self.pub_drive is not None
             self.pub_drive.publish(msg)
-            result = self._wait_result(drive_id, timeout)
+            result = self._wait_result(drive_id, timeout, info)
             if result is not None:
                 break
             if attempt < self.retries:
@@ -160,9 +303,17 @@ class RosRig:
             self.on_result(msg, result)
         return self._response(result, drive_id, info)
 
+    def _check_alive(self, info: RigInfo, drive_id: str) -> None:
+        if self.heartbeat.dead():
+            raise RigError(f"rig {info.name!r} is silent: no status for {self.heartbeat.silent_for():.1f} s "
+                           f"({SILENT_PERIODS:g} periods of {self.heartbeat.period:.3g} s) during drive {drive_id}")
+
     def _response(self, result: PlayoutResult, drive_id: str, info: RigInfo) -> np.ndarray:
         if result.result == RESULT_CODES["tripped"]:
             raise RigTripped(result.channel, result.reason)
+        if result.result == RESULT_CODES["aborted"]:
+            raise RigAborted(f"drive {drive_id} aborted on the rig after {result.samples_played} samples"
+                             + (f": {result.reason}" if result.reason else ""))
         if result.result != RESULT_CODES["completed"]:
             raise RigError(f"rig did not play drive {drive_id}: {result.reason}")
         self.last_drive_id = drive_id
@@ -171,12 +322,33 @@ class RosRig:
             raise RigError(f"response channels {names} differ from the rig status' {info.response_channels}")
         return time_history_array(result.response)
 
-    def _wait_result(self, drive_id: str, timeout: float) -> Optional[PlayoutResult]:
+    def _wait_result(self, drive_id: str, timeout: float, info: RigInfo) -> Optional[PlayoutResult]:
         deadline = time.monotonic() + timeout
         with self._cond:
             while drive_id not in self._results:
+                if self.stop():
+                    return self._abort(drive_id)
+                self._check_alive(info, drive_id)
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return None
-                self._cond.wait(min(left, 0.2))
+                self._cond.wait(min(left, 0.1))
             return self._results.pop(drive_id)
+
+    def _abort(self, drive_id: str, wait_s: float = 1.5) -> PlayoutResult:
+        """Ask the rig to abort the playout in flight; its RESULT_ABORTED (or whatever comes) or RigAborted."""
+        if self.abort_client.service_is_ready():
+            self.abort_client.call_async(Trigger.Request())
+        deadline = time.monotonic() + wait_s
+        while drive_id not in self._results and time.monotonic() < deadline:
+            self._cond.wait(0.05)
+        if drive_id in self._results:
+            return self._results.pop(drive_id)
+        raise RigAborted(f"stopped while the rig played drive {drive_id} (no answer to the abort within {wait_s:g} s)")
+
+
+def _normalise(namespace: str) -> str:
+    ns = str(namespace or "").strip()
+    if not ns or ns == "/":
+        return ""
+    return "/" + ns.strip("/")

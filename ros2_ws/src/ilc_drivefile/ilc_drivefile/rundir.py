@@ -23,6 +23,7 @@ SUMMARY = "summary.json"
 LAYOUT = "foxglove_layout.json"
 MCAP = "campaign.mcap"
 CHECKPOINT = "checkpoint.npz"
+FRF_FILE = "frf.npz"
 
 
 def check_output_dir(output_dir: str | os.PathLike[str]) -> Path:
@@ -69,6 +70,21 @@ class RunDirectory:
             raise OutputError(root, exc.strerror or str(exc), exc.errno) from None
         return cls(run)
 
+    @classmethod
+    def reopen(cls, path: str | os.PathLike[str]) -> "RunDirectory":
+        """An existing run directory, to continue a campaign in it: its summary.json is removed
+        (the run is not complete any more) and the files it lists are kept as outputs."""
+        run = cls(Path(path))
+        summary = run.file(SUMMARY)
+        try:
+            if summary.exists():
+                listed = json.loads(summary.read_text(encoding="utf-8")).get("outputs", [])
+                run.outputs = [str(n) for n in listed if run.file(str(n)).exists()]
+                summary.unlink()
+        except (OSError, ValueError) as exc:
+            raise OutputError(summary, f"cannot reopen the run: {getattr(exc, 'strerror', None) or exc}") from None
+        return run
+
     @staticmethod
     def _point_latest(root: Path, run: Path) -> None:
         latest = root / "latest"
@@ -96,12 +112,16 @@ class RunDirectory:
     def write_json(self, name: str, payload: Any) -> None:
         self.write_text(name, json.dumps(plain(payload), indent=2, allow_nan=False) + "\n")
 
-    def write_drive(self, stem: str, drive: TimeHistory, suffixes: Iterable[str] = (".rsp", ".csv")) -> list[str]:
-        """The drive as RPC III and CSV (one file per suffix); returns the names written."""
+    def write_drive(self, stem: str, drive: TimeHistory, suffixes: Iterable[str] = (".drv", ".csv"),
+                    **rpc_options: Any) -> list[str]:
+        """The drive as RPC III (``.drv``, TIME_TYPE DRIVE) and CSV; returns the names written.
+
+        ``rpc_options`` go to the RPC III writer (e.g. ``data_type="SHORT_INTEGER"``).
+        """
         names = []
         for suffix in suffixes:
             name = f"{stem}{suffix}"
-            write_time_history(self.file(name), drive)
+            write_time_history(self.file(name), drive, **(rpc_options if suffix != ".csv" else {}))
             self._written(name)
             names.append(name)
         return names

@@ -19,3 +19,6 @@ string[] response_units
 float64[] drive_limits       # per drive channel, |u| above this trips (same unit as the drive)
 float64[] response_limits    # per response channel, |y| above this trips
 uint32 playouts_completed    # since start
+float64 status_period        # s between two status messages (the heartbeat); a client may call the
+                             # rig dead after three silent periods
+string kernel                # what computes the responses (an emulated rig's backend; a real rig: empty)
