@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
+from rig_contract.codes import STATE_CODES
 
 from .core.campaign import CampaignRunner, CampaignState, load_state
 from .core.files import check_against_rig, read_time_history
@@ -22,7 +23,7 @@ from .core.frf_file import check_frf_against_rig, read_frf
 from .core.records import InputError, TimeHistory
 from .core.targets import default_target
 from .parameters import PARAMETER_TABLE, IterateSettings, ParameterError, check_for_rig, settings_from_values
-from .ros_rig import RigInfo, RosRig
+from .ros_rig import RigError, RigInfo, RosRig
 from .rundir import CHECKPOINT, FRF_FILE, check_output_dir
 
 #: parameters a resumed campaign may change (how to reach the rig), the rest come from the checkpoint
@@ -94,6 +95,15 @@ def load_estimate(source: str, info: RigInfo) -> FrfEstimate:
     return f.estimate
 
 
+def check_rig_ready(rig: RosRig) -> None:
+    """RigError if the rig's status says it is tripped or faulted (it would refuse every drive)."""
+    st = rig.status
+    if st is not None and st.state in (STATE_CODES["tripped"], STATE_CODES["fault"]):
+        what = "tripped" if st.state == STATE_CODES["tripped"] else "in fault"
+        raise RigError(f"rig {st.rig_name!r} is {what}" + (f" on {st.channel}" if st.channel else "")
+                       + (f": {st.reason}" if st.reason else "") + "; reset it (rig/reset) before a campaign")
+
+
 def _check_same_rig(extra: dict[str, Any], info: RigInfo, where: Path) -> None:
     rig = extra.get("rig", {})
     for key, now in (("drive_channels", info.drive_channels), ("response_channels", info.response_channels),
@@ -118,6 +128,7 @@ def prepare(rig: RosRig, settings: IterateSettings, stop: Any = None) -> Prepare
         settings = resumed_settings(settings, extra.get("parameters", {}))
     target = load_target(settings)
     info = rig.wait_for_rig(settings.rig_timeout_s)
+    check_rig_ready(rig)
     target = check_against_rig(target, info.response_channels, info.sample_rate, settings.channel_mapping())
     check_for_rig(settings, info.sample_rate)
     digest = target_digest(target)

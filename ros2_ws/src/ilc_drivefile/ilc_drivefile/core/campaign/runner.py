@@ -253,8 +253,8 @@ class CampaignRunner:
             self._fail("stopped" if reason else "rig", reason or str(exc))
         except _Stopped as exc:
             self._fail("stopped", str(exc))
-        except OutputError as exc:
-            self._fail("output", f"output: {exc}")
+        except OSError as exc:   # an observer could not write (OutputError, or ENOSPC from a writer)
+            self._fail("output", f"output: {exc if isinstance(exc, OutputError) else (exc.strerror or exc)}")
         return self._result()
 
     def _fail(self, kind: str, message: str) -> None:
