@@ -58,6 +58,7 @@ def summary_dict(result: CampaignResult, *, rig: str, channel_names: list[str], 
              "gain": r.gain, "accepted": r.accepted, "playouts_total": r.playouts_total}
             for r in result.iterations
         ],
+        "limited_steps": result.limited,
         "parameters": parameters,
     }
     if extra:

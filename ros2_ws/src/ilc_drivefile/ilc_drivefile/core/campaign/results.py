@@ -87,6 +87,7 @@ class CampaignResult:
     failure: Optional[Failure] = None
     final_drive: Optional[np.ndarray] = None      # the last accepted drive, as played
     final_response: Optional[np.ndarray] = None   # its response, target section
+    limited: list[dict[str, Any]] = field(default_factory=list)   # steps scaled back into the rig's limits
 
     @property
     def failed(self) -> bool:

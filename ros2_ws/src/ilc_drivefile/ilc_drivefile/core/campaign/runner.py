@@ -144,7 +144,10 @@ class CampaignRunner:
         lim = self.guard.check(now, request.drive, st.response)
         if not lim.limited:
             return request
-        self.obs.step_limited(request.purpose, request.iteration, lim, self._channel_name(lim))
+        name = self._channel_name(lim)
+        self.result.limited.append({"purpose": request.purpose, "iteration": int(request.iteration),
+                                    "kind": lim.kind, "channel": name, "scale": float(lim.scale)})
+        self.obs.step_limited(request.purpose, request.iteration, lim, name)
         if lim.scale < MIN_LIMIT_SCALE:
             st.finish(f"limit: the {request.purpose} step of iteration {request.iteration} would cross the "
                       f"{lim.kind} limit of {self._channel_name(lim)} (scale {lim.scale:.3g})")

@@ -1,0 +1,166 @@
+"""The rig interface over DDS, as a lab meets it: several rigs on one domain, a rig that dies
+mid-playout, limits that must never be crossed, and rig and ILC in two network namespaces."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from conftest import next_domain_id
+from test_executables import _env, executable
+
+
+class Rig:
+    """rig_sim in its own process (and optionally its own namespace or network namespace)."""
+
+    def __init__(self, domain: int, *params: str, ns: str = "", netns: str = "") -> None:
+        cmd = [executable("rig_sim", "rig_sim"), "--ros-args", *[a for p in params for a in ("-p", p)]]
+        if ns:
+            cmd += ["-r", f"__ns:={ns}"]
+        if netns:
+            cmd = ["ip", "netns", "exec", netns, *cmd]
+        self.proc = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True)
+
+    def stop(self) -> str:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.stdout.read() if self.proc.stdout else ""
+
+
+def iterate(domain: int, tmp: Path, *params: str, netns: str = "", timeout: float = 240) -> subprocess.CompletedProcess:
+    cmd = [executable("ilc_drivefile", "iterate"), "--ros-args",
+           *[a for p in ("identification_s:=32.0", f"output_dir:={tmp}", "rig_timeout_s:=15.0", *params)
+             for a in ("-p", p)]]
+    if netns:
+        cmd = ["ip", "netns", "exec", netns, *cmd]
+    return subprocess.run(cmd, env=_env(domain), capture_output=True, text=True, timeout=timeout)
+
+
+def error_lines(out: subprocess.CompletedProcess) -> list[str]:
+    assert "Traceback" not in out.stdout + out.stderr, out.stdout + out.stderr
+    return [ln for ln in out.stderr.splitlines() if ln.startswith("iterate: error:")]
+
+
+def test_two_rigs_and_no_choice_exit_3_naming_both_and_a_choice_plays_only_that_one(tmp_path):
+    domain = next_domain_id()
+    rigs = [Rig(domain, "rig:=suspension", ns="/rig_a"), Rig(domain, "rig:=linear", ns="/rig_b")]
+    try:
+        out = iterate(domain, tmp_path / "none")
+        assert out.returncode == 3, out.stdout + out.stderr
+        (line,) = error_lines(out)
+        assert "'/rig_a'" in line and "'/rig_b'" in line and "rig_namespace" in line
+        assert not (tmp_path / "none").exists()
+        out = iterate(domain, tmp_path / "b", "rig_namespace:=/rig_b")
+        assert out.returncode == 0, out.stdout + out.stderr
+        summary = json.loads((tmp_path / "b" / "latest" / "summary.json").read_text())
+        assert summary["rig"] == "linear" and summary["converged"]
+    finally:
+        logs = [r.stop() for r in rigs]
+    assert "playout" not in logs[0].lower() or "ready" in logs[0]   # rig_a never played a drive
+
+
+def test_a_rig_killed_mid_playout_ends_the_campaign_within_10_s(tmp_path):
+    domain = next_domain_id()
+    rig = Rig(domain, "rig:=linear", "real_time_factor:=1.0")
+    lines: list[str] = []
+    try:
+        proc = subprocess.Popen([executable("ilc_drivefile", "iterate"), "--ros-args", "-p", "identification_s:=32.0",
+                                 "-p", f"output_dir:={tmp_path}", "-p", "rig_timeout_s:=60.0"], env=_env(domain),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 60
+        while not any("at 256 Hz" in ln for ln in lines) and time.monotonic() < deadline:
+            time.sleep(0.1)                          # iterate found the rig and starts identifying
+        assert any("at 256 Hz" in ln for ln in lines), lines
+        time.sleep(2.0)                              # inside the 32 s identification playout
+        rig.proc.kill()
+        killed = time.monotonic()
+        proc.wait(timeout=60)
+        elapsed = time.monotonic() - killed
+        reader.join(timeout=5)
+    finally:
+        rig.stop()
+    err = "".join(lines)
+    assert proc.returncode == 3, err
+    assert elapsed < 10.0, elapsed
+    errors = [ln for ln in lines if ln.startswith("iterate: error:")]
+    assert len(errors) == 1 and "silent" in errors[0], err
+    assert "Traceback" not in err
+
+
+def test_tight_drive_limits_are_never_crossed_over_dds(tmp_path):
+    domain = next_domain_id()
+    # the default target needs about 3.1 kN of Fx_cmd on the default rig: the limit is below that
+    rig = Rig(domain, "drive_limits:=[2500.0, 12000.0, 110.0]")
+    try:
+        out = iterate(domain, tmp_path, "identification_level:=0.05", "max_iterations:=4")
+    finally:
+        log = rig.stop()
+    assert out.returncode in (0, 1), out.stdout + out.stderr + log
+    assert "tripped" not in out.stdout + out.stderr
+    summary = json.loads((tmp_path / "latest" / "summary.json").read_text())
+    assert not summary["failed"]
+    assert summary["limited_steps"] and {s["channel"] for s in summary["limited_steps"]} == {"Fx_cmd"}
+    assert "Fx_cmd within its limit" in out.stderr
+
+
+def _netns_available() -> str:
+    if os.geteuid() != 0:
+        return "needs root to make network namespaces"
+    if shutil.which("ip") is None:
+        return "needs iproute2 (ip)"
+    probe = f"ilcprobe{uuid.uuid4().hex[:6]}"
+    if subprocess.run(["ip", "netns", "add", probe], capture_output=True).returncode != 0:
+        return "ip netns add is not permitted here"
+    subprocess.run(["ip", "netns", "delete", probe], capture_output=True)
+    return ""
+
+
+def _sh(*cmd: str) -> None:
+    subprocess.run(cmd, check=True, capture_output=True)
+
+
+def test_rig_and_ilc_in_two_network_namespaces_converge(tmp_path):
+    why = _netns_available()
+    if why:
+        pytest.skip(why)
+    tag = uuid.uuid4().hex[:6]
+    a, b = f"ilcrig{tag}", f"ilcilc{tag}"
+    va, vb = f"vr{tag}", f"vi{tag}"
+    domain = next_domain_id()
+    try:
+        _sh("ip", "netns", "add", a)
+        _sh("ip", "netns", "add", b)
+        _sh("ip", "link", "add", va, "type", "veth", "peer", "name", vb)
+        _sh("ip", "link", "set", va, "netns", a)
+        _sh("ip", "link", "set", vb, "netns", b)
+        for ns, dev, addr in ((a, va, "10.77.0.1/24"), (b, vb, "10.77.0.2/24")):
+            _sh("ip", "-n", ns, "addr", "add", addr, "dev", dev)
+            _sh("ip", "-n", ns, "link", "set", dev, "up", "multicast", "on")
+            _sh("ip", "-n", ns, "link", "set", "lo", "up")
+        rig = Rig(domain, "rig:=linear", netns=a)
+        try:
+            out = iterate(domain, tmp_path, netns=b)
+        finally:
+            log = rig.stop()
+        assert out.returncode == 0, out.stdout + out.stderr + log
+        summary = json.loads((tmp_path / "latest" / "summary.json").read_text())
+        assert summary["converged"] and summary["rig"] == "linear"
+    finally:
+        for ns in (a, b):
+            subprocess.run(["ip", "netns", "delete", ns], capture_output=True)
