@@ -8,6 +8,7 @@ flight and write the outputs. Exit status: :class:`ExitCode` (README: "Exit stat
 """
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from enum import IntEnum
@@ -23,7 +24,7 @@ from .core.campaign import CampaignError, CampaignResult, Observer, Observers
 from .core.records import InputError
 from .mcap_log import foxglove_layout
 from .node import IlcNode, ReportPublisher
-from .outputs import IterationDrives, RunCheckpoint, rpc_options, write_final
+from .outputs import IterationDrives, ReportRenderer, RunCheckpoint, rpc_options, write_final
 from .parameters import ParameterError
 from .preparation import Prepared, prepare
 from .recording import CampaignRecording
@@ -97,16 +98,17 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
     extra = {"parameters": s.values, "target_sha256": p.target_sha256, "campaign_id": node.campaign_id,
              "rig": {"name": info.name, "drive_channels": info.drive_channels,
                      "response_channels": info.response_channels, "sample_rate": info.sample_rate}}
+    report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate))
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out),
                           ReportPublisher(node, list(target.channel_names)), RunCheckpoint(run, s, info, extra),
                           IterationDrives(run, info, rpc_options(s, info)) if s.save_iteration_drives else None,
-                          LimitReporter(node), *extra_observers)
+                          LimitReporter(node), report, *extra_observers)
     try:
         result = p.runner.run(observers)
     except BaseException:
         recording.close(None)
         raise
-    return finish(run, recording, result, p, out, err, stop)
+    return finish(run, recording, report, result, p, out, err, stop)
 
 
 class LimitReporter(Observer):
@@ -121,11 +123,11 @@ class LimitReporter(Observer):
                                        f"{what} of {channel} within its limit")
 
 
-def finish(run: RunDirectory, recording: CampaignRecording, result: CampaignResult, p: Prepared, out: TextIO,
-           err: TextIO, stop: Optional[StopRequest]) -> int:
+def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRenderer, result: CampaignResult,
+           p: Prepared, out: TextIO, err: TextIO, stop: Optional[StopRequest]) -> int:
     """Write the outputs and say how the campaign ended; the exit status."""
     try:
-        write_final(run, result, p.target, p.info, p.settings, recording.close)
+        write_final(run, result, p.target, p.info, p.settings, recording.close, report)
     except OutputError as exc:
         try:
             recording.close(result)
@@ -146,6 +148,28 @@ def finish(run: RunDirectory, recording: CampaignRecording, result: CampaignResu
 
 
 def main(argv: Optional[list[str]] = None) -> int:
+    """The executable: run, then leave at once with the exit status (see :func:`_leave`)."""
+    code = _main(argv)
+    _leave(int(code))
+    return int(code)   # not reached
+
+
+def _leave(code: int) -> None:
+    """Flush and exit without the interpreter's finalisation.
+
+    Every output is written, closed and fsync'ed by now. Finalising the interpreter would
+    tear down DDS threads and a report worker that may still be drawing a superseded figure,
+    which can take seconds or abort (std::terminate) on the way out; a stop must be quick.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
+def _main(argv: Optional[list[str]] = None) -> int:
     args = sys.argv if argv is None else argv
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()

@@ -5,6 +5,10 @@ from __future__ import annotations
 
 from typing import Any, Optional
 
+import threading
+import time
+from dataclasses import replace
+
 import numpy as np
 
 from .core.atomic import OutputError
@@ -83,8 +87,87 @@ def write_report_into(run: RunDirectory, result: CampaignResult, target: TimeHis
     return rep
 
 
+class ReportRenderer(Observer):
+    """Keeps report.md and its figures current: redrawn in a worker thread after the
+    identification and after every accepted iteration, while the rig plays the next drive.
+
+    So a campaign stopped by a signal has its report already (the 2 s of a clean stop are
+    not spent drawing), and a long campaign's report can be read while it runs. Only this
+    worker draws until :meth:`final` (matplotlib is not thread-safe).
+    """
+
+    def __init__(self, run: RunDirectory, target: TimeHistory, info: RigInfo, result: CampaignResult) -> None:
+        self.run, self.target, self.info = run, target, info
+        self.snapshot = result                       # iterations without histories, but the last
+        self._pending: Optional[CampaignResult] = None
+        self._cond = threading.Condition()
+        self._busy = False
+        self._closed = False
+        self.rendered: Optional[tuple[int, int]] = None   # (iterations, playouts) of the report on disk
+        self.fields: dict[str, Any] = {}
+        self._thread = threading.Thread(target=self._work, name="report", daemon=True)
+        self._thread.start()
+
+    def identification_done(self, estimate: FrfEstimate) -> None:
+        self._submit(replace(self.snapshot, estimate=estimate))
+
+    def iteration_done(self, record: IterationRecord, converged: bool) -> None:
+        its = [replace(r, drive=None, response=None) for r in self.snapshot.iterations] + [replace(record)]
+        self._submit(replace(self.snapshot, iterations=its, final_drive=record.drive, final_response=record.response,
+                             playouts=dict(record.playouts), converged=converged,
+                             stop_reason="converged" if converged else "running"))
+
+    def _submit(self, snap: CampaignResult) -> None:
+        self.snapshot = snap
+        with self._cond:
+            self._pending = snap
+            self._cond.notify_all()
+
+    def _work(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._closed:
+                    self._cond.wait()
+                if self._pending is None:
+                    return
+                snap, self._pending, self._busy = self._pending, None, True
+            try:
+                self.fields = write_report_into(self.run, snap, self.target, self.info)
+                self.rendered = (len(snap.iterations), snap.total_playouts)
+            except OutputError as exc:
+                self.fields = {"report_error": str(exc)}
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()
+
+    def _stop_worker(self, timeout_s: float) -> bool:
+        """Let the worker finish its job and end; False if it is still drawing after the timeout."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            self._closed = True
+            self._pending = None
+            self._cond.notify_all()
+            while self._busy and time.monotonic() < deadline:
+                self._cond.wait(0.05)
+            return not self._busy
+
+    def final(self, result: CampaignResult, quick: bool) -> dict[str, Any]:
+        """The report of the finished campaign. ``quick`` (a stop by a signal): keep what is drawn if it
+        shows the last iteration; otherwise (or when a normal end) draw it now."""
+        idle = self._stop_worker(0.3 if quick else 600.0)
+        up_to_date = self.rendered is not None and self.rendered[0] == len(result.iterations)
+        if quick and (up_to_date or not idle):
+            # the worker may still be drawing a superseded figure: its temporary file goes
+            self.run.remove_temporaries()
+            return {**self.fields, "report_iterations": self.rendered[0] if self.rendered else 0}
+        self._thread.join(timeout=1.0)
+        return write_report_into(self.run, result, self.target, self.info)
+
+
 def write_final(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo,
-                settings: IterateSettings, close_record: Any, extra: Optional[dict[str, Any]] = None) -> None:
+                settings: IterateSettings, close_record: Any, report: Optional[ReportRenderer] = None,
+                extra: Optional[dict[str, Any]] = None) -> None:
     """Final drive, record, report, summary — in that order; OutputError from the first that fails."""
     fields: dict[str, Any] = {"drive_channels": info.drive_channels, "drive_units": info.drive_units,
                               **(extra or {})}
@@ -92,6 +175,8 @@ def write_final(run: RunDirectory, result: CampaignResult, target: TimeHistory, 
         run.write_drive("drive_final", drive_history(result.final_drive, info, "drive_final"),
                         **rpc_options(settings, info))
     fields["mcap"] = close_record(result)
-    fields.update(write_report_into(run, result, target, info))
+    stopped = result.failure is not None and result.failure.kind == "stopped"
+    fields.update(report.final(result, quick=stopped) if report is not None
+                  else write_report_into(run, result, target, info))
     run.write_summary(summary_dict(result, rig=info.name, channel_names=list(target.channel_names),
                                    parameters=dict(settings.values), target_source=target.source, extra=fields))

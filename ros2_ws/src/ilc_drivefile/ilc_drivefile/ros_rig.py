@@ -337,8 +337,10 @@ class RosRig:
 
     def _abort(self, drive_id: str, wait_s: float = 1.5) -> PlayoutResult:
         """Ask the rig to abort the playout in flight; its RESULT_ABORTED (or whatever comes) or RigAborted."""
-        if self.abort_client.service_is_ready():
-            self.abort_client.call_async(Trigger.Request())
+        if not self.abort_client.service_is_ready():
+            raise RigAborted(f"stopped while the rig played drive {drive_id}; the rig offers no "
+                             f"{self.topic(ABORT_SERVICE)} service, so it plays the drive to its end")
+        self.abort_client.call_async(Trigger.Request())
         deadline = time.monotonic() + wait_s
         while drive_id not in self._results and time.monotonic() < deadline:
             self._cond.wait(0.05)

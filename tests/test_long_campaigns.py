@@ -1,0 +1,114 @@
+"""Campaigns that outlive a shift: stop cleanly on SIGINT/SIGTERM, start from a drive or a reused
+identification, drive files a controller plays."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import next_domain_id
+from test_executables import _env, executable
+from test_rig_interface import Rig, iterate
+
+
+class Iterate:
+    """iterate in its own process, its output lines collected as they come."""
+
+    def __init__(self, domain: int, *params: str) -> None:
+        cmd = [executable("ilc_drivefile", "iterate"), "--ros-args", *[a for p in params for a in ("-p", p)]]
+        self.proc = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self._threads = [threading.Thread(target=lambda: self.out.extend(self.proc.stdout), daemon=True),
+                         threading.Thread(target=lambda: self.err.extend(self.proc.stderr), daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def wait_for(self, text: str, timeout: float = 120) -> None:
+        deadline = time.monotonic() + timeout
+        while not any(text in ln for ln in self.out) and time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert any(text in ln for ln in self.out), "".join(self.out + self.err)
+
+    def finish(self, timeout: float = 120) -> int:
+        code = self.proc.wait(timeout=timeout)
+        for t in self._threads:
+            t.join(timeout=5)
+        return code
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_stops_within_2_s_and_writes_the_outputs(tmp_path: Path, sig, code):
+    domain = next_domain_id()
+    rig = Rig(domain, "rig:=linear", "real_time_factor:=4.0")
+    try:
+        it = Iterate(domain, "identification_s:=16.0", "nfft:=256", f"output_dir:={tmp_path}",
+                     "method:=classical", "tolerance_pct:=0.0001")
+        it.wait_for("k=  1")                     # the second iteration playout is under way now
+        time.sleep(1.0)
+        it.proc.send_signal(sig)
+        sent = time.monotonic()
+        assert it.finish() == code, "".join(it.out + it.err)
+        elapsed = time.monotonic() - sent
+    finally:
+        rig.stop()
+    text = "".join(it.out + it.err)
+    assert "Traceback" not in text, text
+    assert elapsed < 2.0 + 0.5, elapsed         # (0.5 s: interpreter exit)
+    run = tmp_path / "latest"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["failure"]["kind"] == "stopped" and signal.Signals(sig).name in summary["stop_reason"]
+    assert [i["k"] for i in summary["iterations"]] == [0, 1]
+    assert (run / "drive_final.drv").is_file() and (run / "report.md").is_file()
+    assert (run / "checkpoint.npz").is_file()
+    errors = [ln for ln in it.err if ln.startswith("iterate: error:")]
+    assert len(errors) == 1 and "resume:=" in errors[0]
+
+
+def test_start_from_an_earlier_drive_and_from_a_reused_identification(tmp_path: Path):
+    from ilc_drivefile.core.files import read_time_history
+    domain = next_domain_id()
+    rig = Rig(domain, "rig:=linear")
+    try:
+        first = iterate(domain, tmp_path / "first", "max_iterations:=3")
+        assert first.returncode == 0, first.stdout + first.stderr
+        run1 = (tmp_path / "first" / "latest").resolve()
+        drive = run1 / "drive_final.drv"
+        second = iterate(domain, tmp_path / "second", f"initial_drive_file:={drive}", f"frf_from:={run1}")
+        assert second.returncode == 0, second.stdout + second.stderr
+    finally:
+        rig.stop()
+    s1 = json.loads((run1 / "summary.json").read_text())
+    s2 = json.loads((tmp_path / "second" / "latest" / "summary.json").read_text())
+    assert s2["playouts"]["identification"] == 0                  # the FRF was reused
+    assert s2["iterations"][0]["rms_error_pct"] == pytest.approx(s1["iterations"][-1]["rms_error_pct"], abs=0.2)
+    assert s2["converged_at_iteration"] == 0                      # it starts where the first ended
+    played = read_time_history(tmp_path / "second" / "latest" / "drive_final.drv").data
+    np.testing.assert_allclose(played, read_time_history(drive).data, rtol=1e-6, atol=1e-3)
+
+
+def test_bad_starting_points_are_refused_in_one_line(tmp_path: Path):
+    from ilc_drivefile.core.files import write_time_history
+    from ilc_drivefile.core.records import TimeHistory
+    domain = next_domain_id()
+    rig = Rig(domain, "rig:=linear")
+    wrong = tmp_path / "wrong.csv"
+    write_time_history(wrong, TimeHistory(np.zeros((100, 2)), 256.0, ("a", "b"), ("N", "N")))
+    try:
+        for params, word in ((f"initial_drive_file:={wrong}", "wrong.csv"), (f"frf_from:={tmp_path}", "frf.npz"),
+                             (f"resume:={tmp_path}", "resume")):
+            out = iterate(domain, tmp_path / "runs", params)
+            assert out.returncode == 2, out.stdout + out.stderr
+            errors = [ln for ln in out.stderr.splitlines() if ln.startswith("iterate: error:")]
+            assert len(errors) == 1 and word in errors[0], out.stderr
+            assert not (tmp_path / "runs").exists()
+    finally:
+        rig.stop()
