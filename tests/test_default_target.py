@@ -11,10 +11,14 @@ import pytest
 from scipy import signal
 
 from ilc_drivefile.core import rpc3
-from ilc_drivefile.core.targets import (DEFAULT_TARGET_CHANNELS, default_target, iso8608_profile,
-                                        synthesize_road_target)
+from ilc_drivefile.core.targets import DEFAULT_TARGET_CHANNELS, default_target
 
 REPO = Path(__file__).resolve().parents[1]
+if str(REPO / "scripts") not in sys.path:
+    sys.path.insert(0, str(REPO / "scripts"))
+
+from road_target import iso8608_profile, synthesize_road_target  # noqa: E402  (scripts/, not the package)
+
 PKG = REPO / "ros2_ws" / "src" / "ilc_drivefile"
 DATA_FILE = PKG / "ilc_drivefile" / "data" / "default_target.rsp"
 

@@ -1,4 +1,4 @@
-"""CSV time histories: one column per channel, an optional time column first.
+"""CSV time histories: streaming reader and writer, one column per channel, an optional time column first.
 
 Convention written (and documented in ``docs/default_target.md``)::
 
@@ -6,19 +6,10 @@ Convention written (and documented in ``docs/default_target.md``)::
     0.0,0.0,0.0,0.0
     0.00390625,...
 
-Accepted on reading:
-
-* a header line of channel names, each optionally ``name [unit]``;
-* optionally a second header line of units (a line none of whose fields is a number), which
-  fills units the names did not give (a conflict is an error);
-* a first column named ``time`` or ``t`` (unit ``s`` or ``ms``; case-insensitive): the sample
-  rate is derived from it and the column must be uniform to 1 % of a sample period.  Without a
-  time column the ``sample_rate`` argument is required; with both, they must agree;
-* comma, semicolon or tab as the separator (the most frequent one in the header line wins),
-  ``#`` comment lines before the header, blank lines, a UTF-8 byte-order mark, quoted fields.
-
-Every problem raises :class:`InputError` with one line naming the file, the line/column and
-the problem.
+What the reader accepts is in :mod:`.csv_parse`.  Every problem raises :class:`InputError` with
+one line naming the file, the line/column and the problem.  Neither direction holds the file's
+text: the reader counts the lines, allocates the float64 result once (after the length guard)
+and fills it a block of lines at a time; the writer formats a block of rows at a time.
 """
 from __future__ import annotations
 
@@ -26,211 +17,247 @@ import csv
 import io
 import math
 import os
-import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import BinaryIO
 
 import numpy as np
 
-from .records import InputError, TimeHistory, read_file_bytes
-from .rpc3 import snap_sample_rate
+from .atomic import atomic_open
+from .csv_lines import LineSource, count_lines, peek
+from .csv_parse import TIME_NAMES, BlockParser, CsvHeader, LineMap, rate_from_time, read_header, split_name_unit
+from .records import InputError, RecordSize, TimeHistory, check_size, open_input, plain
 
-TIME_NAMES = ("time", "t")
-_TIME_UNITS = {"": 1.0, "s": 1.0, "sec": 1.0, "ms": 1e-3}
-_UNIT_RE = re.compile(r"^(.*?)\s*\[([^\[\]]*)\]$", re.DOTALL)
-#: Largest allowed deviation of a time stamp from the uniform grid, in sample periods.
-TIME_JITTER = 0.01
+__all__ = ["TIME_NAMES", "csv_chunks", "csv_size", "decode_csv", "encode_csv", "read_csv", "split_name_unit",
+           "write_csv"]
 
+#: Rows formatted at a time when writing.
+WRITE_ROWS = 2048
 
-def split_name_unit(field: str) -> tuple[str, str]:
-    """Split a header field ``"Fz_vert [N]"`` into ``("Fz_vert", "N")``; no brackets: unit ``""``."""
-    m = _UNIT_RE.match(field.strip())
-    if m:
-        return m.group(1).strip(), m.group(2).strip()
-    return field.strip(), ""
+_Block = tuple[np.ndarray, list[tuple[int, int]]]
 
 
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+@dataclass
+class _Scan:
+    """A CSV file opened for reading: header parsed, lines counted, first block parsed."""
+
+    source: str
+    header: CsvHeader
+    lines: LineSource
+    parser: BlockParser
+    max_rows: int
+    first: _Block | None
+    sample_rate: float | None
+
+    @property
+    def size(self) -> RecordSize:
+        """Upper bound of the record's size (every remaining line a sample), for the length guard."""
+        return RecordSize(self.source, self.max_rows, self.header.ncol - self.header.first_data, self.sample_rate)
 
 
-def _field_label(lineno: int, name: str) -> str:
-    return f"line {lineno} column {name[:40]!r}"
+def _stated_rate(source: str, header: CsvHeader, sample_rate: float | None) -> float | None:
+    if header.has_time:
+        return None
+    if sample_rate is None:
+        raise InputError(source, "sample_rate", "no time column (first column named 'time') and no sample rate given")
+    if not (math.isfinite(sample_rate) and sample_rate > 0):
+        raise InputError(source, "sample_rate", f"must be a positive number, got {plain(sample_rate)}")
+    return float(sample_rate)
 
 
-def decode_csv(text: str, source: str = "<text>", sample_rate: float | None = None) -> TimeHistory:
-    """Parse CSV ``text`` into a :class:`TimeHistory` (see the module docstring for the format)."""
-    if "\0" in text:
-        raise InputError(source, "encoding", "contains NUL characters (not a text file)")
-    stream = io.StringIO(text, newline="")
-    # Find the header line to choose the separator: skip blank and leading comment lines.
-    header_text = None
-    for line in stream:
-        stripped = line.strip()
-        if stripped and not stripped.startswith("#"):
-            header_text = line
-            break
-    if header_text is None:
-        raise InputError(source, "header", "empty file (no header line)")
-    counts = {d: header_text.count(d) for d in (",", ";", "\t")}
-    delimiter = max(counts, key=lambda d: counts[d]) if any(counts.values()) else ","
-    stream.seek(0)
-    reader = csv.reader(stream, delimiter=delimiter, skipinitialspace=True, strict=True)
+def _scan(fh: BinaryIO, source: str, sample_rate: float | None) -> _Scan:
+    eol = peek(fh, source)
+    total = count_lines(fh, eol)
+    lines = LineSource(fh, source, eol)
+    header = read_header(lines, source)
+    rate = _stated_rate(source, header, sample_rate)
+    parser = BlockParser(header, source, eol.decode())
+    max_rows = max(total - lines.lineno, 0)
+    item = lines.block()
+    first = None if item is None else parser.parse(*item)
+    if rate is None and first is not None and first[0].shape[0] >= 2:
+        span = (first[0][-1, 0] - first[0][0, 0]) * header.time_factor
+        rate = (first[0].shape[0] - 1) / span if span > 0 else None
+    return _Scan(source, header, lines, parser, max_rows, first, rate)
 
-    header: list[str] | None = None
-    units_row: list[str] | None = None
-    rows: list[tuple[int, list[str]]] = []
-    try:
-        for row in reader:
-            cells = [c.strip() for c in row]
-            if not any(cells):
-                continue
-            if header is None:
-                if cells[0].startswith("#"):
-                    continue
-                header = cells
-                continue
-            if units_row is None and not rows and not any(_is_number(c) for c in cells):
-                units_row = cells
-                continue
-            rows.append((reader.line_num, cells))
-    except csv.Error as exc:
-        raise InputError(source, f"line {reader.line_num}", f"unreadable CSV: {exc}") from None
-    assert header is not None
 
-    names: list[str] = []
-    units: list[str] = []
-    for j, field in enumerate(header):
-        name, unit = split_name_unit(field)
-        if not name:
-            raise InputError(source, "header", f"column {j + 1} has no name")
-        names.append(name)
-        units.append(unit)
-    ncol = len(names)
-    if units_row is not None:
-        if len(units_row) != ncol:
-            raise InputError(source, "units", f"{len(units_row)} units for {ncol} columns")
-        for j, u in enumerate(units_row):
-            u = u.strip().strip("[]").strip()
-            if u and units[j] and u != units[j]:
-                raise InputError(source, f"units of {names[j][:40]!r}",
-                                 f"header says {units[j][:20]!r}, units line says {u[:20]!r}")
-            units[j] = units[j] or u
-
-    has_time = names[0].lower() in TIME_NAMES
-    first_data = 1 if has_time else 0
-    if ncol - first_data < 1:
-        raise InputError(source, "header", "no data channels (only a time column)")
-    if len(rows) < 2:
-        raise InputError(source, "data", f"needs at least 2 data rows, got {len(rows)}")
-
-    values = np.empty((len(rows), ncol), dtype=np.float64)
-    for i, (lineno, cells) in enumerate(rows):
-        if len(cells) != ncol:
-            raise InputError(source, f"line {lineno}", f"{len(cells)} values, expected {ncol} (ragged row)")
-        for j, cell in enumerate(cells):
-            try:
-                v = float(cell)
-            except ValueError:
-                what = "empty value" if not cell else f"not a number: {cell[:40]!r}"
-                raise InputError(source, _field_label(lineno, names[j]), what) from None
-            if not math.isfinite(v):
-                raise InputError(source, _field_label(lineno, names[j]), f"non-finite value {cell[:40]!r}")
-            values[i, j] = v
-
-    if has_time:
-        tunit = units[0].lower()
-        if tunit not in _TIME_UNITS:
-            raise InputError(source, "time", f"unknown time unit {units[0][:20]!r} (s or ms)")
-        rate = _rate_from_time(values[:, 0] * _TIME_UNITS[tunit], [r[0] for r in rows], source)
+def _fill(scan: _Scan, sample_rate: float | None, max_bytes: int | None) -> TimeHistory:
+    """Allocate the result once (after the length guard) and fill it block by block."""
+    check_size(scan.size, max_bytes)
+    hdr = scan.header
+    data = np.empty((scan.max_rows, hdr.ncol - hdr.first_data), dtype=np.float64)
+    t = np.empty(scan.max_rows if hdr.has_time else 0, dtype=np.float64)
+    line_of = LineMap()
+    n = 0
+    block = scan.first
+    while block is not None:
+        values, runs = block
+        rows = values.shape[0]
+        data[n:n + rows] = values[:, hdr.first_data:]
+        if hdr.has_time:
+            t[n:n + rows] = values[:, 0]
+        line_of.add(n, runs)
+        n += rows
+        del values, block
+        item = scan.lines.block()
+        block = None if item is None else scan.parser.parse(*item)
+    if n < 2:
+        raise InputError(scan.source, "data", f"needs at least 2 data rows, got {n}")
+    if n < data.shape[0]:
+        data.resize((n, data.shape[1]), refcheck=False)   # in place: no second copy
+    if hdr.has_time:
+        rate = rate_from_time(t[:n] * hdr.time_factor, line_of, scan.source)
         if sample_rate is not None and not math.isclose(rate, sample_rate, rel_tol=1e-6):
-            raise InputError(source, "sample_rate",
-                             f"time column gives {rate:g} Hz, the stated sample rate is {sample_rate:g} Hz")
+            raise InputError(scan.source, "sample_rate", f"time column gives {plain(rate)} Hz, the stated "
+                             f"sample rate is {plain(sample_rate)} Hz")
     else:
-        if sample_rate is None:
-            raise InputError(source, "sample_rate",
-                             "no time column (first column named 'time') and no sample rate given")
-        if not (math.isfinite(sample_rate) and sample_rate > 0):
-            raise InputError(source, "sample_rate", f"must be a positive number, got {sample_rate!r}")
-        rate = float(sample_rate)
-    return TimeHistory(data=values[:, first_data:], sample_rate=rate,
-                       channel_names=tuple(names[first_data:]), units=tuple(units[first_data:]),
-                       source=source)
+        rate = float(scan.sample_rate or 0.0)
+    return TimeHistory(data=data, sample_rate=rate, channel_names=hdr.names[hdr.first_data:],
+                       units=hdr.units[hdr.first_data:], source=scan.source)
 
 
-def _rate_from_time(t: np.ndarray, linenos: list[int], source: str) -> float:
-    """Sample rate from a time column; InputError unless strictly increasing and uniform."""
-    step = np.diff(t)
-    bad = np.flatnonzero(step <= 0)
-    if bad.size:
-        k = int(bad[0]) + 1
-        raise InputError(source, "time", f"not increasing at line {linenos[k]} ({t[k - 1]!r} then {t[k]!r})")
-    n = t.size
-    k = np.arange(n, dtype=np.float64)
-    km = k - k.mean()
-    dt = float(np.dot(km, t - t.mean()) / np.dot(km, km))      # least-squares sample period
-    if not (math.isfinite(dt) and dt > 0):
-        raise InputError(source, "time", "time column spans no time")
-    resid = t - (t.mean() + dt * km)
-    dev = np.abs(resid) / dt
-    j = int(np.argmax(dev))
-    if dev[j] > TIME_JITTER:
-        raise InputError(source, "time", f"not uniformly sampled: line {linenos[j]} is {dev[j]:.3g} "
-                         f"sample periods off a {1 / dt:g} Hz grid")
-    rate = 1.0 / dt
-    if not math.isfinite(rate):
-        raise InputError(source, "time", "sample rate is not finite")
-    # Time stamps printed with few digits leave the fitted rate slightly off the nominal one:
-    # snap to 1 mHz when that is within what the rounding of the stamps can explain.
-    snapped = round(rate, 3)
-    span = t[-1] - t[0]
-    tolerance = max(1e-6, 4.0 * float(np.abs(resid).max()) / span)
-    if snapped > 0 and abs(snapped - rate) <= tolerance * rate:
-        return float(snapped)
-    return snap_sample_rate(rate)
+def read_csv(path: str | os.PathLike[str], sample_rate: float | None = None,
+             max_bytes: int | None = None) -> TimeHistory:
+    """Read a CSV time history (UTF-8), streaming.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+    sample_rate : float, optional
+        Needed when there is no time column; checked against the time column if there is one.
+    max_bytes : int, optional
+        Length guard: refuse a record whose float64 size would exceed it, before allocating it
+        (the size counts every line after the header as a sample).
+
+    Returns
+    -------
+    TimeHistory
+        The data channels (the time column becomes the sample rate).
+    """
+    with open_input(path) as (source, fh, _):
+        try:
+            return _fill(_scan(fh, source, sample_rate), sample_rate, max_bytes)
+        except OSError as exc:
+            raise InputError(source, "file", exc.strerror or str(exc)) from None
 
 
-def read_csv(path: str | os.PathLike[str], sample_rate: float | None = None) -> TimeHistory:
-    """Read a CSV time history (UTF-8); ``sample_rate`` is needed when there is no time column."""
-    source, raw = read_file_bytes(path)
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(source, "encoding", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
-    return decode_csv(text, source, sample_rate)
+def csv_size(path: str | os.PathLike[str], sample_rate: float | None = None) -> RecordSize:
+    """Size of a CSV record without reading it all: the header, the first block, a count of lines.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file.
+    sample_rate : float, optional
+        As for :func:`read_csv`.
+
+    Returns
+    -------
+    RecordSize
+        Samples (an upper bound: every line after the header), channels, and the sample rate
+        (stated, or estimated from the first rows' time stamps).
+    """
+    with open_input(path) as (source, fh, _):
+        return _scan(fh, source, sample_rate).size
 
 
-def encode_csv(th: TimeHistory, *, time_column: bool = True, source: str | None = None) -> str:
-    """CSV text for ``th``: header ``time [s],name [unit],...`` then one row per sample.
+def decode_csv(text: str, source: str = "<text>", sample_rate: float | None = None,
+               max_bytes: int | None = None) -> TimeHistory:
+    """Parse CSV ``text`` into a :class:`TimeHistory` (see :mod:`.csv_parse` for the format).
 
-    Values are written with Python's shortest round-trip representation, so reading the text
-    back gives the same float64 numbers.  ``source`` names the destination in errors.
+    Parameters
+    ----------
+    text : str
+        The whole file.
+    source : str
+        Names it in messages and becomes ``TimeHistory.source``.
+    sample_rate, max_bytes
+        As for :func:`read_csv`.
+
+    Returns
+    -------
+    TimeHistory
+        The record.
+    """
+    fh = io.BytesIO(text.encode("utf-8", "surrogatepass"))
+    return _fill(_scan(fh, source, sample_rate), sample_rate, max_bytes)
+
+
+def csv_chunks(th: TimeHistory, *, time_column: bool = True, source: str | None = None,
+               rows: int = WRITE_ROWS) -> Iterator[str]:
+    """CSV text of ``th``, a block of ``rows`` rows at a time: header ``time [s],name [unit],...`` first.
+
+    Parameters
+    ----------
+    th : TimeHistory
+        The record.
+    time_column : bool
+        Write ``time [s]`` (sample index / rate) as the first column.
+    source : str, optional
+        Names the destination in errors (default ``th.source``).
+    rows : int
+        Rows per chunk.
+
+    Yields
+    ------
+    str
+        The header line, then blocks of rows; values in Python's shortest round-trip repr, so
+        reading the text back gives the same float64 numbers.
     """
     src = th.source if source is None else source
     if not time_column and th.channel_names[0].strip().lower() in TIME_NAMES:
         raise InputError(src, "header", f"first channel is named {th.channel_names[0]!r}: it would be read "
                          "back as a time column; write with time_column=True")
     out = io.StringIO(newline="")
-    writer = csv.writer(out, lineterminator="\n")
     head = [f"{n} [{u}]" for n, u in zip(th.channel_names, th.units)]
-    if time_column:
-        head.insert(0, "time [s]")
-    writer.writerow(head)
-    lines = [out.getvalue()]
-    rows = th.data.tolist()
-    if time_column:
-        t = (np.arange(th.num_samples) / th.sample_rate).tolist()
-        lines += [",".join(map(repr, [ti, *row])) + "\n" for ti, row in zip(t, rows)]
-    else:
-        lines += [",".join(map(repr, row)) + "\n" for row in rows]
-    return "".join(lines)
+    csv.writer(out, lineterminator="\n").writerow((["time [s]"] if time_column else []) + head)
+    yield out.getvalue()
+    for r0 in range(0, th.num_samples, rows):
+        block = th.data[r0:r0 + rows].tolist()
+        if time_column:
+            t = (np.arange(r0, r0 + len(block)) / th.sample_rate).tolist()
+            yield "".join(",".join(map(repr, [ti, *row])) + "\n" for ti, row in zip(t, block))
+        else:
+            yield "".join(",".join(map(repr, row)) + "\n" for row in block)
+
+
+def encode_csv(th: TimeHistory, *, time_column: bool = True, source: str | None = None) -> str:
+    """CSV text for ``th`` in one string (small records; :func:`write_csv` streams).
+
+    Parameters
+    ----------
+    th : TimeHistory
+        The record.
+    time_column : bool
+        Write a ``time [s]`` column first.
+    source : str, optional
+        Names the destination in errors.
+
+    Returns
+    -------
+    str
+        The whole file.
+    """
+    return "".join(csv_chunks(th, time_column=time_column, source=source))
 
 
 def write_csv(path: str | os.PathLike[str], th: TimeHistory, *, time_column: bool = True) -> None:
-    """Write ``th`` as CSV (UTF-8), atomically (temporary file + ``os.replace``)."""
-    from .files import atomic_write_bytes  # local import: files dispatches to this module
+    """Write ``th`` as CSV (UTF-8), streaming, atomically (:func:`.atomic.atomic_open`).
 
+    Parameters
+    ----------
+    path : str or path-like
+        Destination.
+    th : TimeHistory
+        The record.
+    time_column : bool
+        Write a ``time [s]`` column first.
+    """
     target = os.fspath(path)
-    atomic_write_bytes(target, encode_csv(th, time_column=time_column, source=target).encode("utf-8"))
+    chunks = csv_chunks(th, time_column=time_column, source=target)
+    header = next(chunks)  # raises before the destination is touched
+    with atomic_open(target) as fh:
+        fh.write(header.encode("utf-8"))
+        for chunk in chunks:
+            fh.write(chunk.encode("utf-8"))

@@ -1,18 +1,15 @@
-"""The embedded default target and the physical model that generates it.
+"""The embedded default target: the loader and its channel names.
 
 :func:`default_target` loads ``ilc_drivefile/data/default_target.rsp`` (RPC III,
 FLOATING_POINT), shipped with the package.  The file is made by ``scripts/make_default_target``
-from :func:`synthesize_road_target`: a front-left wheel of a passenger car driven over an
-ISO 8608 class D road at 70 km/h while braking, accelerating and changing lanes.  ``docs/default_target.md``
-describes the model and the record's statistics.
+from the physical model in ``scripts/road_target.py`` (not part of the runtime package): a
+front-left wheel of a passenger car driven over an ISO 8608 class D road at 70 km/h while
+braking, accelerating and changing lanes.  ``docs/default_target.md`` describes the model and
+the record's statistics.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from importlib import resources
-
-import numpy as np
-from scipy import signal
 
 from .records import TimeHistory
 from .rpc3 import decode_rpc3
@@ -20,11 +17,6 @@ from .rpc3 import decode_rpc3
 DEFAULT_TARGET_RESOURCE = "default_target.rsp"
 DEFAULT_TARGET_CHANNELS = ("Fx_long", "Fy_lat", "Fz_vert")
 DEFAULT_TARGET_UNITS = ("N", "N", "N")
-G = 9.81
-
-#: ISO 8608 degree of roughness Gd(n0) at n0 = 0.1 cycle/m, geometric mean of each class [m^3].
-ISO8608_GD0 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6,
-               "F": 16384e-6, "G": 65536e-6, "H": 262144e-6}
 
 
 def default_target() -> TimeHistory:
@@ -32,178 +24,11 @@ def default_target() -> TimeHistory:
 
     Read with :mod:`importlib.resources` from the package ``ilc_drivefile.data``, so it is found
     in the source tree and when installed (also from a zip).
+
+    Returns
+    -------
+    TimeHistory
+        5376 samples x 3 channels; ``source`` is ``ilc_drivefile.data/default_target.rsp``.
     """
     ref = resources.files("ilc_drivefile.data").joinpath(DEFAULT_TARGET_RESOURCE)
     return decode_rpc3(ref.read_bytes(), source=f"ilc_drivefile.data/{DEFAULT_TARGET_RESOURCE}")
-
-
-@dataclass(frozen=True)
-class CornerModel:
-    """Front-left corner of a C-segment car (about 1500 kg), the numbers used for the target."""
-
-    vehicle_mass: float = 1500.0         # kg
-    front_share: float = 0.58            # static load on the front axle
-    cg_height: float = 0.55              # m
-    wheelbase: float = 2.65              # m
-    track: float = 1.55                  # m
-    front_roll_share: float = 0.6        # share of lateral load transfer taken by the front axle
-    front_brake_share: float = 0.7       # share of braking force on the front axle (FWD car)
-    sprung_mass: float = 370.0           # kg, sprung mass carried by this corner
-    unsprung_mass: float = 42.0          # kg (wheel, hub, brake, half the links)
-    wheel_mass: float = 22.0             # kg outboard of the spindle force transducer
-    spring_rate: float = 30e3            # N/m at the wheel
-    damping: float = 2.6e3               # N s/m at the wheel
-    tyre_rate: float = 250e3             # N/m radial
-    tyre_footprint: float = 0.18         # m, contact length used for enveloping
-    relaxation_length: float = 0.45      # m, lateral tyre relaxation
-    long_mode_hz: float = 14.0           # fore-aft wheel mode on the longitudinal bushings
-    long_mode_damping: float = 0.2
-    scrub_gain: float = 0.06             # m lateral contact-patch scrub per m of wheel travel
-    tyre_lateral_rate: float = 160e3     # N/m lateral carcass stiffness
-
-
-def iso8608_profile(length: float, dx: float, road_class: str, rng: np.random.Generator,
-                    n_min: float = 0.011, n_max: float = 10.0) -> np.ndarray:
-    """Road elevation [m] on a grid of step ``dx`` over ``length`` metres.
-
-    One-sided displacement PSD ``Gd(n) = Gd(n0) (n / n0)^-2``, ``n0 = 0.1`` cycle/m, between
-    ``n_min`` and ``n_max`` cycle/m, built as a sum of harmonics with random phases (inverse FFT).
-    """
-    m = int(2 ** np.ceil(np.log2(length / dx)))
-    n = np.fft.rfftfreq(m, dx)
-    dn = n[1] - n[0]
-    gd = np.zeros_like(n)
-    band = (n >= n_min) & (n <= n_max)
-    gd[band] = ISO8608_GD0[road_class] * (n[band] / 0.1) ** -2.0
-    amp = np.sqrt(2.0 * gd * dn)
-    phase = rng.uniform(0.0, 2.0 * np.pi, n.size)
-    spectrum = amp * np.exp(1j * phase) * (m / 2.0)
-    return np.fft.irfft(spectrum, m)[: int(length / dx) + 1]
-
-
-def _smooth_step(t: np.ndarray, t0: float, rise: float) -> np.ndarray:
-    """0 before ``t0``, 1 after ``t0 + rise``, raised cosine between."""
-    x = np.clip((t - t0) / rise, 0.0, 1.0)
-    return 0.5 - 0.5 * np.cos(np.pi * x)
-
-
-def _pulse(t: np.ndarray, t0: float, t1: float, rise: float) -> np.ndarray:
-    """Smooth plateau of height 1 from ``t0`` to ``t1`` with raised-cosine edges of ``rise`` s."""
-    return _smooth_step(t, t0, rise) * (1.0 - _smooth_step(t, t1 - rise, rise))
-
-
-def manoeuvre(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Longitudinal and lateral vehicle acceleration [m/s^2] of the drive (ISO axes, y left).
-
-    Braking at 0.5 g (2.0-3.8 s), accelerating at 0.3 g (5.0-7.4 s), a double lane change
-    (8.5-12.5 s, peaks about 0.5 g), then an S-bend: right at 0.4 g (13.5-16.0 s) and left at
-    0.4 g (16.3-18.8 s).  Edges are raised cosines (0.35-0.6 s), so the content is below 3 Hz.
-    """
-    ax = -0.5 * G * _pulse(t, 2.0, 3.8, 0.35) + 0.3 * G * _pulse(t, 5.0, 7.4, 0.5)
-    ay = np.zeros_like(t)
-    lane = (t >= 8.5) & (t <= 12.5)
-    tau = (t[lane] - 8.5) / 4.0
-    ay[lane] = 0.75 * G * np.sin(2 * np.pi * tau) * np.sin(np.pi * tau) ** 2
-    ay += -0.4 * G * _pulse(t, 13.5, 16.0, 0.6) + 0.4 * G * _pulse(t, 16.3, 18.8, 0.6)
-    return ax, ay
-
-
-def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate: float = 256.0,
-                           road_class: str = "D", speed_kmh: float = 70.0,
-                           model: CornerModel = CornerModel(), taper: float = 1.0,
-                           cutoff_hz: float = 40.0, oversample: int = 8,
-                           obstacles: tuple[tuple[float, float, float], ...] = ()) -> TimeHistory:
-    """Spindle forces of the front-left wheel (dynamic part, preload removed), see the docs.
-
-    Vertical: quarter-car (sprung/unsprung mass, spring, damper, radial tyre with footprint
-    enveloping) on an ISO 8608 road sampled along the travelled distance, plus quasi-static load
-    transfer from the manoeuvre; the spindle force is the tyre force less the wheel's inertia.
-    Longitudinal: braking/traction share of this wheel, plus the horizontal component of the
-    contact force on the road slope through the wheel's fore-aft mode.  Lateral: this wheel's
-    share of the front axle's side force (proportional to its momentary vertical load) through
-    the tyre's relaxation lag, plus bump scrub.  The result is low-passed at ``cutoff_hz``,
-    decimated to ``sample_rate``, its mean removed and cosine-tapered over ``taper`` seconds at
-    both ends, so it starts and ends at exactly 0.  ``obstacles`` are discrete road features
-    ``(time_s, height_m, length_m)`` placed where the wheel is at that time: a negative height is
-    a pothole, a positive one a bump (flat top, 0.1 m raised-cosine edges).
-    """
-    mdl = model
-    rng = np.random.default_rng(seed)
-    fs = sample_rate * oversample
-    n_out = int(round(duration * sample_rate))
-    t = np.arange(n_out * oversample) / fs
-    ax, ay = manoeuvre(t)
-    v = speed_kmh / 3.6 + np.cumsum(ax) / fs
-    x = np.concatenate(([0.0], np.cumsum(v[:-1]) / fs))
-
-    dx = 0.01
-    road = iso8608_profile(x[-1] + 2.0, dx, road_class, rng)
-    grid = np.arange(road.size) * dx
-    for t_hit, height, length in obstacles:
-        s0 = float(np.interp(t_hit, t, x))
-        edge = 0.1
-        road += height * _pulse(grid, s0, s0 + length, edge)
-    k = max(1, int(round(mdl.tyre_footprint / dx)))
-    road = np.convolve(road, np.ones(k) / k, mode="same")       # tyre enveloping
-    slope = np.gradient(road, dx)
-    zr = np.interp(x, grid, road)
-    sr = np.interp(x, grid, slope)
-
-    # Quarter car, states [zs, vs, zu, vu], input zr; outputs tyre force and wheel acceleration.
-    ms, mu, ks, cs, kt = mdl.sprung_mass, mdl.unsprung_mass, mdl.spring_rate, mdl.damping, mdl.tyre_rate
-    a = np.array([[0, 1, 0, 0],
-                  [-ks / ms, -cs / ms, ks / ms, cs / ms],
-                  [0, 0, 0, 1],
-                  [ks / mu, cs / mu, -(ks + kt) / mu, -cs / mu]])
-    b = np.array([[0], [0], [0], [kt / mu]])
-    c = np.array([[0, 0, -kt, 0],                               # tyre force (compression +)
-                  [ks / mu, cs / mu, -(ks + kt) / mu, -cs / mu],  # wheel acceleration
-                  [-1, 0, 1, 0]])                               # wheel travel (bump +)
-    d = np.array([[kt], [kt / mu], [0]])
-    ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), 1.0 / fs, method="bilinear")
-    y = signal.dlsim((ad, bd, cd, dd, 1.0 / fs), zr - zr[0])[1]
-    tyre_dyn, wheel_acc, travel = y[:, 0], y[:, 1], y[:, 2]
-
-    m = mdl.vehicle_mass
-    static = m * G * mdl.front_share / 2.0
-    dfz_long = -m * ax * mdl.cg_height / mdl.wheelbase / 2.0
-    dfz_lat = -mdl.front_roll_share * m * ay * mdl.cg_height / mdl.track   # left wheel, ay > 0 to the left
-    fz_quasi = static + dfz_long + dfz_lat
-    fz_total = fz_quasi + tyre_dyn
-    fz_total = np.maximum(fz_total, 0.0)                        # the wheel may not pull on the road
-    fz_spindle = fz_total - mdl.wheel_mass * wheel_acc
-
-    # Longitudinal: braking/traction share (constant brake/drive torque) + contact force on the
-    # road slope, both through the wheel's fore-aft mode.
-    fx_drive = np.where(ax < 0, mdl.front_brake_share, 1.0) * m * ax / 2.0
-    wn = 2 * np.pi * mdl.long_mode_hz
-    lon = signal.cont2discrete(([wn ** 2], [1, 2 * mdl.long_mode_damping * wn, wn ** 2]), 1.0 / fs,
-                               method="bilinear")
-    fx = signal.lfilter(lon[0].ravel(), lon[1], fx_drive - fz_total * sr)
-
-    # Lateral: wheel's share of the axle side force, relaxation lag sigma / v, plus bump scrub.
-    fz_right = np.maximum(static + dfz_long - dfz_lat, 1.0)     # right wheel (road input ignored)
-    fy_axle = m * mdl.front_share * ay
-    fy_ss = fy_axle * fz_total / (fz_total + fz_right)
-    fy = np.empty_like(fy_ss)
-    state = 0.0
-    for i in range(fy.size):                                    # first-order lag, tau = sigma / v
-        alpha = (v[i] / mdl.relaxation_length) / fs
-        state += min(alpha, 1.0) * (fy_ss[i] - state)
-        fy[i] = state
-    fy += mdl.tyre_lateral_rate * mdl.scrub_gain * travel
-
-    raw = np.column_stack([fx, fy, fz_spindle - static])        # dynamic parts: preload removed
-    sos = signal.butter(6, cutoff_hz, fs=fs, output="sos")
-    low = signal.sosfiltfilt(sos, raw, axis=0)[::oversample]
-    w = np.ones(n_out)
-    nt = int(round(taper * sample_rate))
-    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(nt) / nt)
-    w[:nt] = ramp
-    w[n_out - nt:] = ramp[::-1]
-    w[-1] = 0.0
-    offset = (w[:, None] * low).sum(axis=0) / w.sum()
-    data = w[:, None] * (low - offset)                          # zero mean, exactly 0 at both ends
-    data[w == 0.0] = 0.0                                        # +0.0, not -0.0
-    return TimeHistory(data=data, sample_rate=sample_rate, channel_names=DEFAULT_TARGET_CHANNELS,
-                       units=DEFAULT_TARGET_UNITS, source=f"synthesize_road_target(seed={seed})")
