@@ -164,6 +164,16 @@ def _relaxation_lag(fy_ss: np.ndarray, v: np.ndarray, fs: float, mdl: CornerMode
     return fy
 
 
+def _longitudinal(ax: np.ndarray, fz_total: np.ndarray, sr: np.ndarray, fs: float, mdl: CornerModel) -> np.ndarray:
+    """Braking/traction share (constant brake/drive torque) plus the contact force on the road
+    slope, both through the wheel's fore-aft mode."""
+    fx_drive = np.where(ax < 0, mdl.front_brake_share, 1.0) * mdl.vehicle_mass * ax / 2.0
+    wn = 2 * np.pi * mdl.long_mode_hz
+    lon = signal.cont2discrete(([wn ** 2], [1, 2 * mdl.long_mode_damping * wn, wn ** 2]), 1.0 / fs,
+                               method="bilinear")
+    return signal.lfilter(lon[0].ravel(), lon[1], fx_drive - fz_total * sr)
+
+
 def _condition(raw: np.ndarray, fs: float, oversample: int, cutoff_hz: float, n_out: int, taper: float,
                sample_rate: float) -> np.ndarray:
     """Zero-phase low pass, decimation, mean removed, cosine tapers to exactly 0 at both ends."""
@@ -245,13 +255,7 @@ def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate
     fz_total = np.maximum(fz_total, 0.0)                        # the wheel may not pull on the road
     fz_spindle = fz_total - mdl.wheel_mass * wheel_acc
 
-    # Longitudinal: braking/traction share (constant brake/drive torque) + contact force on the
-    # road slope, both through the wheel's fore-aft mode.
-    fx_drive = np.where(ax < 0, mdl.front_brake_share, 1.0) * m * ax / 2.0
-    wn = 2 * np.pi * mdl.long_mode_hz
-    lon = signal.cont2discrete(([wn ** 2], [1, 2 * mdl.long_mode_damping * wn, wn ** 2]), 1.0 / fs,
-                               method="bilinear")
-    fx = signal.lfilter(lon[0].ravel(), lon[1], fx_drive - fz_total * sr)
+    fx = _longitudinal(ax, fz_total, sr, fs, mdl)
 
     # Lateral: wheel's share of the axle side force, relaxation lag sigma / v, plus bump scrub.
     fz_right = np.maximum(static + dfz_long - dfz_lat, 1.0)     # right wheel (road input ignored)

@@ -24,8 +24,15 @@ def _not_text(source: str, start: bytes, what: str) -> InputError:
     return InputError(source, "encoding", f"not a text file (starts with bytes {leading_bytes(start)}): {what}")
 
 
+def _utf8_error(source: str, raw: bytes, index: int, offset: int) -> InputError:
+    return InputError(source, "encoding", f"not UTF-8 text (byte 0x{raw[index]:02x} at offset {offset})")
+
+
 def peek(fh: BinaryIO, source: str) -> bytes:
     """Line end of the stream (``b"\\n"`` or ``b"\\r"``), after checking that its start is text.
+
+    A NUL byte in the first 64 kB, or a start that is not UTF-8, means a binary file: the
+    message names its first bytes (a PNG renamed ``.csv`` says ``starts with bytes 89 50 4e 47``).
 
     Parameters
     ----------
@@ -47,22 +54,13 @@ def peek(fh: BinaryIO, source: str) -> bytes:
     try:
         start.decode("utf-8")
     except UnicodeDecodeError as exc:
+        if exc.start < 4:
+            raise _not_text(source, start, f"byte 0x{start[exc.start]:02x} at offset {exc.start} is not UTF-8") from None
         if exc.start < len(start) - 3:  # not just a character cut at the end of the peek
-            raise decode_error(source, start, exc.start, exc.start) from None
+            raise _utf8_error(source, start, exc.start, exc.start) from None
     if b"\n" not in start and b"\r" in start:
         return b"\r"
     return b"\n"
-
-
-def decode_error(source: str, raw: bytes, index: int, offset: int) -> InputError:
-    """The error for a byte that is not UTF-8: ``raw[index]``, at file offset ``offset``.
-
-    Near the start of the file the message names the first bytes (``raw`` is the file's first
-    line there): a binary file renamed ``.csv`` says so.
-    """
-    if offset < 64:
-        return _not_text(source, raw, f"byte 0x{raw[index]:02x} at offset {offset} is not UTF-8")
-    return InputError(source, "encoding", f"not UTF-8 text (byte 0x{raw[index]:02x} at offset {offset})")
 
 
 def decode(raw: bytes, offset: int, source: str) -> str:
@@ -84,13 +82,11 @@ def decode(raw: bytes, offset: int, source: str) -> str:
     """
     nul = raw.find(b"\0")
     if nul >= 0:
-        if offset + nul < 1024:
-            raise _not_text(source, raw, f"NUL byte at offset {offset + nul}")
         raise InputError(source, "encoding", f"contains NUL characters (not a text file), at offset {offset + nul}")
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise decode_error(source, raw, exc.start, offset + exc.start) from None
+        raise _utf8_error(source, raw, exc.start, offset + exc.start) from None
 
 
 def count_lines(fh: BinaryIO, eol: bytes) -> int:

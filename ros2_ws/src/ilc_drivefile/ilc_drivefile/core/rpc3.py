@@ -17,7 +17,7 @@ from typing import BinaryIO
 import numpy as np
 
 from .records import InputError, TimeHistory, check_size, open_input, plain
-from .rpc3_header import INT_FULL_SCALE, MAX_HEADER_BYTES, Rpc3Layout, data_layout, parse_header
+from .rpc3_header import BLOCK_BYTES, INT_FULL_SCALE, Rpc3Layout, data_layout, header_blocks, parse_header
 from .rpc3_write import (CHUNK_BYTES, ChannelClip, ClipReport, FullScale, encode_rpc3, short_integer_scales,
                          write_drive, write_rpc3)
 
@@ -67,7 +67,7 @@ def _check_finite(layout: Rpc3Layout, block: np.ndarray, row0: int) -> None:
     ok = np.isfinite(block)
     if not ok.all():
         i, c = np.argwhere(~ok)[0]
-        raise InputError(layout.source, f"DESC.CHAN_{c + 1}", f"channel {layout.channel_names[c]!r} has a "
+        raise InputError(layout.source, f"DESC.CHAN_{c + 1}", f"channel {ascii(layout.channel_names[c])} has a "
                          f"non-finite value {plain(block[i, c])} at sample {row0 + int(i)}")
 
 
@@ -109,8 +109,10 @@ def decode_rpc3(buf: bytes, source: str = "<bytes>", max_bytes: int | None = Non
 
 
 def _read_layout(source: str, fh: BinaryIO, size: int) -> Rpc3Layout:
+    """Read the header (the first block, then as many as it declares) and check the layout."""
     try:
-        head = fh.read(min(size, MAX_HEADER_BYTES))
+        head = fh.read(BLOCK_BYTES)
+        head += fh.read(max(0, header_blocks(head, source) * BLOCK_BYTES - len(head)))
     except OSError as exc:
         raise InputError(source, "file", exc.strerror or str(exc)) from None
     return data_layout(parse_header(head, source), source, size)

@@ -47,8 +47,6 @@ INT_FULL_SCALE = 32752
 MAX_HEADER_BLOCKS = 1024
 MAX_CHANNELS = 1024
 MAX_COUNT = 2**40
-#: Largest header a file can have [bytes]; a reader never needs to read more to parse it.
-MAX_HEADER_BYTES = MAX_HEADER_BLOCKS * BLOCK_BYTES
 
 LITTLE_FORMATS = ("BINARY", "BINARY_IEEE_LITTLE_END")
 BIG_FORMATS = ("BINARY_IEEE_BIG_END",)
@@ -62,8 +60,12 @@ def _text(raw: bytes) -> str:
 
 
 def printable(key: str) -> str:
-    """``key`` with control characters escaped, so that it can stand in a one-line message."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in key[:KEY_BYTES])
+    """``key`` with every character but printable ASCII escaped, so that it can stand in a one-line message.
+
+    Header text comes from a binary file: only ASCII reaches a message (values are shown with
+    :func:`ascii`, which escapes the same way).
+    """
+    return "".join(c if " " <= c <= "~" else ascii(c)[1:-1] for c in key[:KEY_BYTES])
 
 
 def _unquote(value: str) -> str:
@@ -83,13 +85,13 @@ def header_int(source: str, key: str, header: Mapping[str, str], default: int | 
     try:
         value: int | float = float(text) if any(c in text for c in ".eE") else int(text)
     except ValueError:
-        raise InputError(source, key, f"not an integer: {text[:40]!r}") from None
+        raise InputError(source, key, f"not an integer: {ascii(text[:40])}") from None
     if isinstance(value, float):
         if not (math.isfinite(value) and value == int(value)):
-            raise InputError(source, key, f"not an integer: {text[:40]!r}")
+            raise InputError(source, key, f"not an integer: {ascii(text[:40])}")
         value = int(value)
     if abs(value) > MAX_COUNT:
-        raise InputError(source, key, f"{text[:40]} is too large (at most {MAX_COUNT})")
+        raise InputError(source, key, f"{ascii(text[:40])} is too large (at most {MAX_COUNT})")
     return value
 
 
@@ -101,9 +103,9 @@ def header_float(source: str, key: str, header: Mapping[str, str]) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise InputError(source, key, f"not a number: {text[:40]!r}") from None
+        raise InputError(source, key, f"not a number: {ascii(text[:40])}") from None
     if not math.isfinite(value):
-        raise InputError(source, key, f"not a finite number: {text[:40]!r}")
+        raise InputError(source, key, f"not a finite number: {ascii(text[:40])}")
     return value
 
 
@@ -125,6 +127,29 @@ def _first_records(buf: bytes, source: str) -> dict[str, str]:
     return first
 
 
+def header_blocks(buf: bytes, source: str = "<bytes>") -> int:
+    """``NUM_HEADER_BLOCKS`` from the first block of a file, checked: how many bytes the header has / 512.
+
+    Parameters
+    ----------
+    buf : bytes
+        At least the file's first 384 bytes (the first three records).
+    source : str
+        The file, for messages.
+
+    Returns
+    -------
+    int
+        Header blocks, 1..MAX_HEADER_BLOCKS.
+    """
+    if len(buf) == 0:
+        raise InputError(source, "header", "empty file")
+    blocks = header_int(source, "NUM_HEADER_BLOCKS", _first_records(buf, source))
+    if not 1 <= blocks <= MAX_HEADER_BLOCKS:
+        raise InputError(source, "NUM_HEADER_BLOCKS", f"{blocks} is outside 1..{MAX_HEADER_BLOCKS}")
+    return blocks
+
+
 def parse_header(buf: bytes, source: str = "<bytes>") -> dict[str, str]:
     """Parse the header records of an RPC III file whose start is ``buf``.
 
@@ -142,13 +167,8 @@ def parse_header(buf: bytes, source: str = "<bytes>") -> dict[str, str]:
         ``NUM_HEADER_BLOCKS`` and ``NUM_PARAMS`` must be the first three records (in any
         order, since some tools swap them).
     """
-    if len(buf) == 0:
-        raise InputError(source, "header", "empty file")
-    first = _first_records(buf, source)
-    blocks = header_int(source, "NUM_HEADER_BLOCKS", first)
-    if not 1 <= blocks <= MAX_HEADER_BLOCKS:
-        raise InputError(source, "NUM_HEADER_BLOCKS", f"{blocks} is outside 1..{MAX_HEADER_BLOCKS}")
-    params = header_int(source, "NUM_PARAMS", first)
+    blocks = header_blocks(buf, source)
+    params = header_int(source, "NUM_PARAMS", _first_records(buf, source))
     if not 3 <= params <= blocks * RECORDS_PER_BLOCK:
         raise InputError(source, "NUM_PARAMS",
                          f"{params} records do not fit in {blocks} header block(s) (3..{blocks * 4})")
@@ -164,7 +184,7 @@ def parse_header(buf: bytes, source: str = "<bytes>") -> dict[str, str]:
         value = _text(rec[KEY_BYTES:])
         if key in header and header[key] != value:
             raise InputError(source, printable(key),
-                             f"given twice with different values ({header[key][:20]!r}, {value[:20]!r})")
+                             f"given twice with different values ({ascii(header[key][:20])}, {ascii(value[:20])})")
         header[key] = value
     return header
 
@@ -227,14 +247,14 @@ def _number_type(header: Mapping[str, str], source: str) -> tuple[str, np.dtype]
     elif fmt in BIG_FORMATS:
         order = ">"
     else:
-        raise InputError(source, "FORMAT", f"unsupported format {header['FORMAT'][:40]!r} "
+        raise InputError(source, "FORMAT", f"unsupported format {ascii(header['FORMAT'][:40])} "
                          "(expected BINARY, BINARY_IEEE_LITTLE_END or BINARY_IEEE_BIG_END)")
     file_type = header.get("FILE_TYPE", "TIME_HISTORY").upper()
     if file_type != "TIME_HISTORY":
-        raise InputError(source, "FILE_TYPE", f"{header['FILE_TYPE'][:40]!r} is not TIME_HISTORY")
+        raise InputError(source, "FILE_TYPE", f"{ascii(header['FILE_TYPE'][:40])} is not TIME_HISTORY")
     data_type = header.get("DATA_TYPE", "SHORT_INTEGER").upper()
     if data_type not in DATA_TYPES:
-        raise InputError(source, "DATA_TYPE", f"unknown data type {header['DATA_TYPE'][:40]!r} "
+        raise InputError(source, "DATA_TYPE", f"unknown data type {ascii(header['DATA_TYPE'][:40])} "
                          "(expected SHORT_INTEGER or FLOATING_POINT)")
     return data_type, np.dtype(order + DATA_TYPES[data_type])
 
@@ -246,7 +266,7 @@ def _shape(header: Mapping[str, str], source: str) -> tuple[int, float, int, int
         raise InputError(source, "CHANNELS", f"{channels} is outside 1..{MAX_CHANNELS}")
     delta_t = header_float(source, "DELTA_T", header)
     if delta_t <= 0:
-        raise InputError(source, "DELTA_T", f"must be positive, got {header['DELTA_T'][:40]!r}")
+        raise InputError(source, "DELTA_T", f"must be positive, got {ascii(header['DELTA_T'][:40])}")
     ppf = header_int(source, "PTS_PER_FRAME", header)
     if ppf < 1:
         raise InputError(source, "PTS_PER_FRAME", f"must be positive, got {ppf}")
