@@ -149,7 +149,7 @@ def write_corpus(directory: str | Path) -> list[Path]:
 
 
 def test_corpus_is_large_and_names_are_unique():
-    assert len(CORPUS) >= 30
+    assert len(CORPUS) == 63                     # the number docs/default_target.md and the README give
     assert len({name for name, _, _ in CORPUS}) == len(CORPUS)
 
 

@@ -93,5 +93,5 @@ def test_random_bytes_raise_only_input_error(tmp_path, blob):
         except InputError as exc:
             msg = str(exc)
             assert "\n" not in msg and msg.startswith(str(path) + ": ")
-        else:
-            assert np.isfinite(th.data).all() and th.num_samples >= 2
+        else:                                             # the text decoder agrees
+            np.testing.assert_array_equal(csvio.decode_csv(blob.decode("utf-8-sig"), sample_rate=rate).data, th.data)

@@ -70,14 +70,14 @@ def test_spectrum_band(target):
 
 def test_regeneration_matches_shipped_file(target):
     fresh = synthesize_road_target()
-    np.testing.assert_allclose(target.data, fresh.data, rtol=0, atol=1e-3 * np.abs(fresh.data).max())
+    np.testing.assert_array_equal(target.data, fresh.data.astype(np.float32))   # float32 storage, exactly
 
 
 def test_generator_script_check():
     out = subprocess.run([sys.executable, str(REPO / "scripts" / "make_default_target"), "--check"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "matches" in out.stdout
+    assert "matches a fresh build" in out.stdout
 
 
 def test_found_when_installed_as_a_zip(tmp_path):

@@ -258,8 +258,10 @@ def test_random_bytes_raise_only_input_error(tmp_path, blob):
     except InputError as exc:
         msg = str(exc)
         assert "\n" not in msg and msg.startswith(str(path) + ": ")
+        with pytest.raises(InputError):                  # the in-memory decoder agrees
+            rpc3.decode_rpc3(blob)
     else:
-        assert np.isfinite(th.data).all()
+        np.testing.assert_array_equal(rpc3.decode_rpc3(blob).data, th.data)
 
 
 def test_failed_replace_removes_temporary_and_keeps_old_file(tmp_path, monkeypatch):

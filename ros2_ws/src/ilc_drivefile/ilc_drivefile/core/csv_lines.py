@@ -187,13 +187,25 @@ class LineSource:
         return first, decode(raw, offset, self._source)
 
     def line(self) -> tuple[int, str] | None:
-        """The next line, decoded (with its terminator), and its number; None at the end."""
+        """The next line, decoded.
+
+        Returns
+        -------
+        tuple of (int, str) or None
+            Its number and its text (with its terminator); None at the end of the stream.
+        """
         if self._pos >= len(self._buf) and not self._more():
             return None
         return self._take(self._end_of_line(0))
 
     def unread(self, text: str) -> None:
-        """Give back the last line returned by :meth:`line` (``text`` exactly as returned)."""
+        """Give back the last line returned by :meth:`line`.
+
+        Parameters
+        ----------
+        text : str
+            That line, exactly as returned.
+        """
         raw = text.encode("utf-8")
         self._buf = bytearray(raw) + self._buf[self._pos:]
         self._pos = 0
@@ -201,8 +213,18 @@ class LineSource:
         self.offset -= len(raw)
 
     def block(self, size: int | None = None) -> tuple[int, str] | None:
-        """About ``size`` (default :data:`READ_BYTES`) bytes of whole lines, decoded, and the number
-        of the first; None at the end."""
+        """About ``size`` bytes of whole lines, decoded.
+
+        Parameters
+        ----------
+        size : int, optional
+            Bytes wanted (default :data:`READ_BYTES`); the block ends at the first line end after.
+
+        Returns
+        -------
+        tuple of (int, str) or None
+            The number of its first line and the text; None at the end of the stream.
+        """
         size = READ_BYTES if size is None else size
         while len(self._buf) - self._pos < size and self._more():
             pass

@@ -43,7 +43,18 @@ TIME_JITTER = 0.01
 
 
 def split_name_unit(field: str) -> tuple[str, str]:
-    """Split a header field ``"Fz_vert [N]"`` into ``("Fz_vert", "N")``; no brackets: unit ``""``."""
+    """Split a header field ``"Fz_vert [N]"`` into ``("Fz_vert", "N")``; no brackets: unit ``""``.
+
+    Parameters
+    ----------
+    field : str
+        A header cell.
+
+    Returns
+    -------
+    tuple of (str, str)
+        Name and unit, stripped.
+    """
     m = _UNIT_RE.match(field.strip())
     if m:
         return m.group(1).strip(), m.group(2).strip()
@@ -51,7 +62,24 @@ def split_name_unit(field: str) -> tuple[str, str]:
 
 
 def split_line(line: str, delimiter: str, lineno: int, source: str) -> list[str]:
-    """The stripped fields of one line (csv quoting rules); InputError if it is not valid CSV."""
+    """The stripped fields of one line (csv quoting rules); InputError if it is not valid CSV.
+
+    Parameters
+    ----------
+    line : str
+        One line, with or without its terminator.
+    delimiter : str
+        Field separator.
+    lineno : int
+        Its number, for messages.
+    source : str
+        The file.
+
+    Returns
+    -------
+    list of str
+        The fields, each stripped of surrounding white space.
+    """
     body = line.rstrip("\r\n")
     if "\r" in body or "\n" in body:
         raise InputError(source, f"line {lineno}", "line break character inside a line (lines must end in LF or CRLF)")
@@ -218,9 +246,20 @@ class BlockParser:
         self.decimal_line = 0
 
     def parse(self, first_line: int, text: str) -> tuple[np.ndarray, list[tuple[int, int]]]:
-        """Rows of a block of whole lines; ``(values rows x ncol, [(row, line number), ...])``.
+        """Rows of a block of whole lines.
 
-        The second item maps rows to line numbers: each pair starts a run of consecutive lines.
+        Parameters
+        ----------
+        first_line : int
+            Number of the block's first line.
+        text : str
+            Whole lines.
+
+        Returns
+        -------
+        tuple of (numpy.ndarray, list of (int, int))
+            Values (rows x ncol; blank lines skipped) and the map from rows to line numbers:
+            each ``(row, line)`` pair starts a run of consecutive lines.
         """
         fast = self._fast(first_line, text)
         if fast is not None:
@@ -313,7 +352,15 @@ class LineMap:
         self._lines: list[int] = []
 
     def add(self, row0: int, runs: list[tuple[int, int]]) -> None:
-        """Record the runs of a block whose first row is ``row0``."""
+        """Record the runs of a block.
+
+        Parameters
+        ----------
+        row0 : int
+            The block's first row in the whole record.
+        runs : list of (int, int)
+            ``(row in the block, line number)`` starting each run, from :meth:`BlockParser.parse`.
+        """
         for r, line in runs:
             self._rows.append(row0 + r)
             self._lines.append(line)

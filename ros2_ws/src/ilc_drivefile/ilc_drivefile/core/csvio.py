@@ -89,7 +89,7 @@ def _fill(scan: _Scan, sample_rate: float | None, max_bytes: int | None) -> Time
     t = np.empty(scan.max_rows if hdr.has_time else 0, dtype=np.float64)
     line_of = LineMap()
     n = 0
-    block = scan.first
+    block, scan.first = scan.first, None
     while block is not None:
         values, runs = block
         rows = values.shape[0]

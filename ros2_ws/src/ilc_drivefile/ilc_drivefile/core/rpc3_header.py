@@ -64,6 +64,16 @@ def printable(key: str) -> str:
 
     Header text comes from a binary file: only ASCII reaches a message (values are shown with
     :func:`ascii`, which escapes the same way).
+
+    Parameters
+    ----------
+    key : str
+        A header key as decoded (Latin-1).
+
+    Returns
+    -------
+    str
+        At most 32 characters, escaped.
     """
     return "".join(c if " " <= c <= "~" else ascii(c)[1:-1] for c in key[:KEY_BYTES])
 
@@ -76,7 +86,24 @@ def _unquote(value: str) -> str:
 
 
 def header_int(source: str, key: str, header: Mapping[str, str], default: int | None = None) -> int:
-    """Integer value of ``key``; InputError if missing (and no default) or not an integer."""
+    """Integer value of ``key``; InputError if missing (and no default) or not an integer.
+
+    Parameters
+    ----------
+    source : str
+        The file, for messages.
+    key : str
+        The header key.
+    header : mapping
+        The header records.
+    default : int, optional
+        Value when the key is missing.
+
+    Returns
+    -------
+    int
+        The value (``1.0e3`` is accepted as 1000), at most :data:`MAX_COUNT` in magnitude.
+    """
     if key not in header:
         if default is not None:
             return default
@@ -96,7 +123,22 @@ def header_int(source: str, key: str, header: Mapping[str, str], default: int | 
 
 
 def header_float(source: str, key: str, header: Mapping[str, str]) -> float:
-    """Finite float value of ``key``; InputError if missing or not a finite number."""
+    """Finite float value of ``key``; InputError if missing or not a finite number.
+
+    Parameters
+    ----------
+    source : str
+        The file, for messages.
+    key : str
+        The header key.
+    header : mapping
+        The header records.
+
+    Returns
+    -------
+    float
+        The value.
+    """
     if key not in header:
         raise InputError(source, key, "missing required key")
     text = header[key]

@@ -84,7 +84,13 @@ class ClipReport:
         return self.data_type == "SHORT_INTEGER" and bool(self.over)
 
     def summary(self) -> str:
-        """One line: which channels exceed their full scale, by how many samples and how far."""
+        """One line: which channels exceed their full scale, by how many samples and how far.
+
+        Returns
+        -------
+        str
+            ``path: N channel(s) clipped: 'name' k sample(s), peak P vs full scale F; ...``.
+        """
         if not self.over:
             return f"{self.path}: no channel beyond its full scale"
         verb = "clipped" if self.clipped else "beyond full scale (stored unclipped)"
