@@ -135,7 +135,6 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
           + (f" gain {cfg.gain:g}" if cfg.method == "classical" else "") + f", output {run_dir}", file=out, flush=True)
     node.publish_target(target.data, target.sample_rate, list(target.channel_names), list(target.units))
     names = list(target.channel_names)
-    from .mcap_log import attach_campaign_record
     # the record's observers (MCAP, progress line) go first so the progress line is cleared
     # before the per-iteration lines print
     record_observers, finish_record = attach_campaign_record(node, run_dir, target, info, s, out=out)
@@ -164,6 +163,73 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
     print(f"iterate: {result.stop_reason}; {result.total_playouts} playouts "
           f"(+{result.playouts['identification']} identification); outputs in {run_dir}", file=out, flush=True)
     return EXIT_CONVERGED if result.converged else EXIT_NOT_CONVERGED
+
+
+def attach_campaign_record(node: IlcNode, run_dir, target: TimeHistory, info, settings, *, out=None,
+                           progress: bool = True, report: bool = True):
+    """Create the campaign record (``run_dir/campaign.mcap``), the layout, the console progress and the hooks.
+
+    Returns ``(observers, finish)``: put the observers in the campaign's fan-out (the progress
+    observer first); call ``finish(result)`` once the campaign is over (``None`` when it raised):
+    it closes the MCAP, writes the report and returns the dict to merge into summary.json.
+    ``finish`` is idempotent and never raises for the report.
+    """
+    from rig_contract.qos import LATCHED, STATUS_TOPIC, STREAM, STREAM_TOPIC
+    from rig_msgs.msg import ForceBlock, RigStatus
+    from .layout import write_layout
+    from .progress import ConsoleProgress
+    from .record.topics import MCAP_NAME
+    from .record.writer import CampaignRecorder
+
+    run_dir = Path(run_dir)
+    out = out if out is not None else sys.stdout
+    cfg = settings.config
+    recorder = CampaignRecorder(
+        run_dir / MCAP_NAME, campaign_id=node.campaign_id, channel_names=list(target.channel_names),
+        units=list(target.units), drive_channels=list(info.drive_channels), drive_units=list(info.drive_units),
+        sample_rate=info.sample_rate, target=target.data, parameters=dict(settings.raw), method=cfg.method,
+        tolerance_pct=cfg.tolerance_pct, rig_name=info.name)
+    write_layout(run_dir / "foxglove_layout.json", list(target.channel_names), list(info.drive_channels),
+                 cfg.tolerance_pct)
+    previous = node.rig.on_result
+
+    def on_result(drive_msg, result_msg):
+        if previous is not None:
+            previous(drive_msg, result_msg)
+        recorder.log_playout_result(drive_msg, result_msg)
+
+    node.rig.on_result = on_result
+    subs = [node.create_subscription(RigStatus, STATUS_TOPIC, recorder.log_rig_status, LATCHED)]
+    observers: list[Observer] = []
+    prog = None
+    if progress:
+        prog = ConsoleProgress(out=out)
+        observers.append(prog)
+        subs.append(node.create_subscription(ForceBlock, STREAM_TOPIC, prog.on_force_block, STREAM))
+    observers.append(recorder)
+    done: dict = {}
+
+    def finish(result):
+        if done:
+            return done
+        node.rig.on_result = previous
+        for sub in subs:
+            node.destroy_subscription(sub)
+        if prog is not None:
+            prog.close()
+        done["mcap"] = recorder.close(result)
+        done["foxglove_layout"] = "foxglove_layout.json"
+        if report and result is not None:
+            try:
+                from .report import write_report
+                done.update(write_report(run_dir, result, target.data, info.sample_rate,
+                                         list(target.channel_names), list(target.units),
+                                         list(info.drive_channels), list(info.drive_units)))
+            except Exception as exc:  # a figure that fails must not lose the run's summary
+                done["report_error"] = f"{type(exc).__name__}: {exc}"
+        return done
+
+    return observers, finish
 
 
 def write_outputs(run_dir: Path, result, target: TimeHistory, info, settings) -> list[str]:

@@ -1,38 +1,42 @@
-"""``runs``: list the runs of an output directory, inspect one, export any iteration's drive.
+"""``runs``: list the runs of an output directory, show one, export any iteration's drive, recover a record.
 
 ::
 
-    runs list   [--dir runs]
-    runs show   RUN [--dir runs] [--json]
-    runs export RUN --iteration K [--purpose accepted|estimating|rejected|identification]
-                [--section] [-o FILE.rsp|FILE.csv] [--dir runs]
+    runs list    [DIR] [--dir DIR]
+    runs show    RUN [--dir DIR] [--json]
+    runs export  RUN -k K [--purpose accepted|initial|iteration|estimating|rejected|identification]
+                 [--section] [-o FILE.rsp|FILE.csv] [--dir DIR]
+    runs recover RUN [--dir DIR]
 
-RUN is a run directory name under ``--dir`` (``latest`` works), a path to a run directory,
-or a path to a ``campaign.mcap``. ``show`` reads ``summary.json`` when the run finished and
-the MCAP record otherwise (a crashed run: every completed chunk is read). ``export`` reads the
-drive from the MCAP (``/campaign/drive``, the record as played, lead-in/out included;
-``--section`` keeps the target section only; ``drive_final.rsp`` is the drive as played) and writes it with
-:func:`ilc_drivefile.core.files.write_time_history`; by default both ``.rsp`` and ``.csv``
-go into the run directory as ``drive_kNN_played`` (or ``drive_kNN`` with ``--section``).
+RUN is a run directory name under DIR (default ``runs``; ``latest`` works), a path to a run
+directory, or a path to a ``campaign.mcap``. ``show`` and ``list`` read ``summary.json`` when the
+run finished and the MCAP record otherwise (a crashed run: every completed chunk is read).
+``export`` reads the drive from ``/campaign/drive`` (the record as played, lead-in/out included;
+``--section`` keeps the target section only) and writes it with
+:func:`ilc_drivefile.core.files.write_time_history`; by default ``.rsp`` and ``.csv`` go into the
+run directory as ``drive_kNN_played`` (``drive_kNN`` with ``--section``). ``recover`` makes a
+record cut short by a crash a complete MCAP again (:mod:`ilc_drivefile.record.recover`).
 
-Reads the MCAP with ``mcap`` and ``mcap_ros2``'s decoder: no ROS environment is needed.
-Exit status: 0 done, 2 bad argument (no such run, iteration or file).
+Reads the record with :mod:`ilc_drivefile.record.reader`: no ROS environment is needed.
+Exit status: 0 done, 2 bad argument or unreadable input (one line on stderr), 4 an output
+could not be written.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
-from typing import Any, Iterator, Optional
+from typing import Any, Optional
 
-import numpy as np
+from .record.reader import RecordError, Status, iter_messages, json_string, time_history
+from .record.topics import MCAP_NAME
 
-MCAP_NAME = "campaign.mcap"
+EXIT_OK, EXIT_BAD, EXIT_OUTPUT = 0, 2, 4
 PURPOSE_NAMES = {0: "unspecified", 1: "identification", 2: "initial", 3: "estimating", 4: "iteration",
                  5: "rejected", 10: "target"}
-EXIT_OK, EXIT_BAD = 0, 2
+WANTED = {"accepted": {2, 4}, "initial": {2}, "iteration": {4}, "estimating": {3}, "rejected": {5},
+          "identification": {1}}
 
 
 class RunsError(Exception):
@@ -40,121 +44,91 @@ class RunsError(Exception):
 
 
 # -- reading the record ----------------------------------------------------------------------
-def iter_record(path: str | os.PathLike, topics: Optional[set[str]] = None,
-                status: Optional[dict[str, Any]] = None) -> Iterator[tuple[str, int, Any]]:
-    """``(topic, log_time_ns, decoded message)`` in file order, reading linearly.
-
-    Works on a complete file and on one cut short by a crash: the records up to the last
-    complete chunk are yielded, then the reading stops; ``status["truncated"]`` says which.
-    """
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Footer, Message, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap_ros2.decoder import DecoderFactory
-
-    factory = DecoderFactory()
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    decoders: dict[int, Any] = {}
-    st = status if status is not None else {}
-    st["truncated"] = True
-    st["error"] = ""
-    with open(path, "rb") as fh:
-        records = StreamReader(fh, validate_crcs=True).records
-        while True:
-            try:
-                rec = next(records)
-            except StopIteration:
-                break
-            except (McapError, EOFError, ValueError, OSError) as exc:   # cut short mid-record
-                st["error"] = f"{type(exc).__name__}: {exc}"
-                return
-            except Exception as exc:  # zstd/lz4 errors on a torn chunk
-                st["error"] = f"{type(exc).__name__}: {exc}"
-                return
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is None or (topics is not None and ch.topic not in topics):
-                    continue
-                dec = decoders.get(ch.id)
-                if dec is None:
-                    dec = decoders[ch.id] = factory.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
-                yield ch.topic, rec.log_time, dec(rec.data)
-            elif isinstance(rec, Footer):
-                st["truncated"] = False
-    return
-
-
-def record_events(path: Path) -> tuple[list[dict[str, Any]], dict[str, Any], dict[str, Any]]:
+def record_events(path: Path) -> tuple[list[dict[str, Any]], dict[str, Any], Status]:
     """The ``/campaign/events`` and ``/campaign/parameters`` of a record, and the read status."""
     events: list[dict[str, Any]] = []
     params: dict[str, Any] = {}
-    status: dict[str, Any] = {}
-    for topic, _, msg in iter_record(path, {"/campaign/events", "/campaign/parameters"}, status):
-        try:
-            data = json.loads(msg.data)
-        except ValueError:
+    st = Status()
+    for topic, _, data in iter_messages(path, {"/campaign/events", "/campaign/parameters"}, st):
+        value = json_string(data)
+        if not isinstance(value, dict):
             continue
         if topic == "/campaign/parameters":
-            params = data
+            params = value
         else:
-            events.append(data)
-    return events, params, status
+            events.append(value)
+    return events, params, st
 
 
-def _history(msg) -> tuple[np.ndarray, float, list[str], list[str]]:
-    data = np.stack([np.asarray(c.samples, dtype=np.float64) for c in msg.channels], axis=1)
-    return data, float(msg.sample_rate), [c.name for c in msg.channels], [c.unit for c in msg.channels]
-
-
-def find_drive(path: Path, iteration: int, purpose: str = "accepted") -> tuple[Any, int, dict[str, Any]]:
-    """The /campaign/drive message of an iteration; returns (message, matches, status)."""
-    wanted = {"accepted": {2, 4}, "initial": {2}, "iteration": {4}, "estimating": {3}, "rejected": {5},
-              "identification": {1}}.get(purpose)
+def find_drive(path: Path, iteration: int, purpose: str = "accepted"):
+    """The last /campaign/drive of an iteration and purpose: (decoded record or None, matches, status)."""
+    wanted = WANTED.get(purpose)
     if wanted is None:
         raise RunsError(f"--purpose: unknown purpose {purpose!r}")
-    found, count, status = None, 0, {}
-    for _, _, msg in iter_record(path, {"/campaign/drive"}, status):
-        if msg.purpose in wanted and (purpose == "identification" or msg.iteration == iteration):
-            found, count = msg, count + 1
-    return found, count, status
+    found, count, st = None, 0, Status()
+    for _, _, data in iter_messages(path, {"/campaign/drive"}, st):
+        head = time_history(data, samples=False)
+        if head.purpose in wanted and (purpose == "identification" or head.iteration == iteration):
+            found, count = data, count + 1
+    return (time_history(found) if found is not None else None), count, st
 
 
 # -- runs --------------------------------------------------------------------------------------
 def resolve_run(run: str, root: str) -> Path:
+    """The run directory that RUN names (see the module docstring)."""
     p = Path(run)
-    if p.is_file() and p.suffix == ".mcap":
-        return p.parent
-    if p.is_dir() and (p / MCAP_NAME).exists() or (p.is_dir() and (p / "summary.json").exists()):
-        return p
-    q = Path(root) / run
-    if q.is_dir():
-        return q
+    try:
+        if p.is_file() and p.suffix == ".mcap":
+            return p.parent
+        if p.is_dir() and ((p / MCAP_NAME).exists() or (p / "summary.json").exists()):
+            return p
+        q = Path(root) / run
+        if q.is_dir():
+            return q
+    except OSError as exc:
+        raise RunsError(f"{run}: cannot look at it: {exc.strerror or exc}") from None
     raise RunsError(f"{run}: no such run (looked for {p} and {q})")
 
 
 def list_runs(root: Path) -> list[Path]:
-    if not root.is_dir():
-        raise RunsError(f"{root}: no such output directory")
-    runs = [p for p in sorted(root.iterdir()) if p.is_dir() and not p.is_symlink()
-            and ((p / "summary.json").exists() or (p / MCAP_NAME).exists())]
-    return runs
-
-
-def _load_summary(run: Path) -> Optional[dict[str, Any]]:
     try:
-        return json.loads((run / "summary.json").read_text(encoding="utf-8"))
+        if not root.is_dir():
+            raise RunsError(f"{root}: no such output directory")
+        entries = sorted(root.iterdir())
+    except OSError as exc:
+        raise RunsError(f"{root}: cannot list it: {exc.strerror or exc}") from None
+    out = []
+    for p in entries:
+        try:
+            if p.is_dir() and not p.is_symlink() and ((p / "summary.json").exists() or (p / MCAP_NAME).exists()):
+                out.append(p)
+        except OSError:
+            continue
+    return out
+
+
+def load_summary(run: Path) -> Optional[dict[str, Any]]:
+    try:
+        value = json.loads((run / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
+    return value if isinstance(value, dict) else None
+
+
+def _fmt(v: Any, spec: str = ".3f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _record_info(run: Path) -> tuple[list[dict[str, Any]], dict[str, Any], Optional[Status]]:
+    mcap = run / MCAP_NAME
+    if not mcap.exists():
+        return [], {}, None
+    return record_events(mcap)
 
 
 def run_overview(run: Path) -> dict[str, Any]:
     """What ``list`` prints for one run, from summary.json or else from the record."""
-    s = _load_summary(run)
+    s = load_summary(run)
     if s is not None:
         it = s.get("iterations") or []
         status = "failed" if s.get("failed") else ("converged" if s.get("converged") else "not converged")
@@ -163,26 +137,25 @@ def run_overview(run: Path) -> dict[str, Any]:
                 "playouts": (s.get("playouts") or {}).get("total"), "stop_reason": s.get("stop_reason", "")}
     out = {"run": run.name, "status": "incomplete", "method": "?", "iterations": 0, "final_max_error_pct": None,
            "playouts": None, "stop_reason": "no summary.json (still running or crashed)"}
-    mcap = run / MCAP_NAME
-    if mcap.exists():
-        events, params, st = record_events(mcap)
-        its = [e for e in events if e.get("event") == "iteration_done"]
-        out["method"] = params.get("method") or "?"
-        out["iterations"] = len(its)
-        if its:
-            out["final_max_error_pct"] = max(v for v in its[-1]["rms_error_pct"] if v is not None)
-        out["playouts"] = sum(1 for e in events if e.get("event") == "playout" and e.get("purpose") != "identification")
-        if st.get("truncated"):
-            out["stop_reason"] += "; record cut short"
+    try:
+        events, params, st = _record_info(run)
+    except RecordError as exc:
+        out["stop_reason"] += f"; {exc}"
+        return out
+    its = [e for e in events if e.get("event") == "iteration_done"]
+    out["method"] = params.get("method") or "?"
+    out["iterations"] = len(its)
+    if its:
+        out["final_max_error_pct"] = max((v for v in its[-1].get("rms_error_pct") or [] if v is not None),
+                                         default=None)
+    out["playouts"] = sum(1 for e in events if e.get("event") == "playout" and e.get("purpose") != "identification")
+    if st is not None and st.truncated:
+        out["stop_reason"] += "; record cut short"
     return out
 
 
-def _fmt(v: Any, spec: str = ".3f") -> str:
-    return "-" if v is None else format(v, spec)
-
-
 def cmd_list(args) -> int:
-    root = Path(args.dir)
+    root = Path(args.directory or args.dir)
     runs = list_runs(root)
     if not runs:
         print(f"{root}: no runs")
@@ -196,61 +169,69 @@ def cmd_list(args) -> int:
     return EXIT_OK
 
 
-def show_run(run: Path) -> dict[str, Any]:
-    """Everything ``show`` prints: iterations, playouts, errors, files."""
-    s = _load_summary(run)
-    info: dict[str, Any] = {"run": str(run), "summary": s is not None}
-    mcap = run / MCAP_NAME
-    events: list[dict[str, Any]] = []
-    params: dict[str, Any] = {}
-    st: dict[str, Any] = {}
-    if mcap.exists():
-        events, params, st = record_events(mcap)
-    errors: list[str] = []
+def _iterations_from(s: Optional[dict[str, Any]], events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     if s is not None:
-        info.update({k: s.get(k) for k in ("method", "rig", "converged", "failed", "stop_reason", "playouts",
-                                           "channel_names", "tolerance_pct")})
-        info["iterations"] = [{"k": it["k"], "gain": it.get("gain"), "rms_error_pct": it.get("rms_error_pct"),
-                               "accepted": it.get("accepted")} for it in s.get("iterations", [])]
-        if s.get("failed"):
-            errors.append(f"campaign failed: {s.get('stop_reason')}")
-    else:
-        info.update({"method": params.get("method"), "channel_names": params.get("channel_names"),
-                     "tolerance_pct": params.get("tolerance_pct"), "converged": None, "failed": None,
-                     "stop_reason": "no summary.json (still running or crashed)"})
-        info["iterations"] = [{"k": e["iteration"], "gain": e.get("gain"), "rms_error_pct": e.get("rms_error_pct"),
-                               "accepted": e.get("accepted")} for e in events if e.get("event") == "iteration_done"]
-        closed = [e for e in events if e.get("event") == "campaign_closed"]
-        if closed:
-            info.update({k: closed[-1].get(k) for k in ("converged", "failed", "stop_reason", "playouts")})
-    info["playouts_logged"] = [{"seq": e.get("seq"), "purpose": e.get("purpose"), "iteration": e.get("iteration"),
-                                "drive_id": e.get("drive_id"), "t0_s": e.get("t0_s")}
-                               for e in events if e.get("event") == "playout"]
+        return [{"k": it.get("k"), "gain": it.get("gain"), "rms_error_pct": it.get("rms_error_pct"),
+                 "accepted": it.get("accepted")} for it in s.get("iterations", [])]
+    return [{"k": e.get("iteration"), "gain": e.get("gain"), "rms_error_pct": e.get("rms_error_pct"),
+             "accepted": e.get("accepted")} for e in events if e.get("event") == "iteration_done"]
+
+
+def _errors_from(s, events: list[dict[str, Any]], st: Optional[Status], logged: list[dict[str, Any]]) -> list[str]:
+    errors: list[str] = []
+    if s is not None and s.get("failed"):
+        errors.append(f"campaign failed: {s.get('stop_reason')}")
     for e in events:
         if e.get("event") in ("interlock", "fault", "playout_failed"):
             errors.append(f"{e['event']} ({e.get('source', '?')}): drive {e.get('drive_id', '')} "
                           f"channel {e.get('channel') or '-'}: {e.get('reason', '')}")
-    if mcap.exists() and st.get("truncated"):
+    if st is not None and st.truncated:
         errors.append(f"{MCAP_NAME} is cut short (no footer): read up to the last complete chunk"
-                      + (f" ({st['error']})" if st.get("error") else ""))
+                      + (f" ({st.error})" if st.error else "") + "; 'runs recover' makes it complete")
     started = [e for e in events if e.get("event") == "playout_started"]
-    if started and (not info["playouts_logged"] or started[-1].get("seq") != info["playouts_logged"][-1].get("seq")):
+    if s is None and started and (not logged or started[-1].get("seq") != logged[-1].get("seq")):
         last = started[-1]
+        errors.append(f"playout {last.get('seq')} ({last.get('purpose')} k={last.get('iteration')}) "
+                      "started but is not in the record")
+    return errors
+
+
+def show_run(run: Path) -> dict[str, Any]:
+    """Everything ``show`` prints: iterations, playouts, errors, files."""
+    s = load_summary(run)
+    info: dict[str, Any] = {"run": str(run), "summary": s is not None}
+    try:
+        events, params, st = _record_info(run)
+    except RecordError as exc:
         if s is None:
-            errors.append(f"playout {last.get('seq')} ({last.get('purpose')} k={last.get('iteration')}) "
-                          "started but is not in the record")
-    info["errors"] = errors
-    info["files"] = [{"name": p.name, "bytes": p.stat().st_size} for p in sorted(run.iterdir()) if p.is_file()
-                     and not p.name.startswith(".")]
+            raise RunsError(str(exc)) from None
+        events, params, st = [], {}, None
+        info["record_error"] = str(exc)
+    if s is not None:
+        info.update({k: s.get(k) for k in ("method", "rig", "converged", "failed", "stop_reason", "playouts",
+                                           "channel_names", "tolerance_pct")})
+    else:
+        info.update({"method": params.get("method"), "channel_names": params.get("channel_names"),
+                     "tolerance_pct": params.get("tolerance_pct"), "converged": None, "failed": None,
+                     "stop_reason": "no summary.json (still running or crashed)"})
+        closed = [e for e in events if e.get("event") == "campaign_closed"]
+        if closed:
+            info.update({k: closed[-1].get(k) for k in ("converged", "failed", "stop_reason", "playouts")})
+    info["iterations"] = _iterations_from(s, events)
+    info["playouts_logged"] = [{k: e.get(k) for k in ("seq", "purpose", "iteration", "drive_id", "t0_s")}
+                               for e in events if e.get("event") == "playout"]
+    info["errors"] = _errors_from(s, events, st, info["playouts_logged"])
+    if "record_error" in info:
+        info["errors"].append(info.pop("record_error"))
+    try:
+        info["files"] = [{"name": p.name, "bytes": p.stat().st_size} for p in sorted(run.iterdir())
+                         if p.is_file() and not p.name.startswith(".")]
+    except OSError as exc:
+        raise RunsError(f"{run}: cannot list it: {exc.strerror or exc}") from None
     return info
 
 
-def cmd_show(args) -> int:
-    run = resolve_run(args.run, args.dir)
-    info = show_run(run)
-    if args.json:
-        print(json.dumps(info, indent=2))
-        return EXIT_OK
+def print_run(info: dict[str, Any]) -> None:
     names = info.get("channel_names") or []
     print(f"run {info['run']}")
     print(f"  method {info.get('method')}, tolerance {info.get('tolerance_pct')} %, "
@@ -274,7 +255,25 @@ def cmd_show(args) -> int:
     print("files:")
     for f in info["files"]:
         print(f"  {f['name']:<28} {f['bytes']:>12,d} bytes")
+
+
+def cmd_show(args) -> int:
+    info = show_run(resolve_run(args.run, args.dir))
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print_run(info)
     return EXIT_OK
+
+
+def _section(mcap: Path, msg, data):
+    events, params, _ = record_events(mcap)
+    timeline = next((e for e in events if e.get("event") == "timeline"), None)
+    n_target = int(params.get("target_samples", 0) or 0)
+    if msg.purpose == 1 or timeline is None or n_target <= 0:
+        raise RunsError("--section: the record does not state the target section of this drive")
+    lead = int(timeline["lead_samples"])
+    return data[lead:lead + n_target]
 
 
 def cmd_export(args) -> int:
@@ -287,23 +286,15 @@ def cmd_export(args) -> int:
     msg, count, st = find_drive(mcap, args.iteration, args.purpose)
     if msg is None:
         raise RunsError(f"{run}: no {args.purpose} drive of iteration {args.iteration} in {MCAP_NAME}"
-                        + (" (the record is cut short)" if st.get("truncated") else ""))
-    data, fs, names, units = _history(msg)
-    if args.section:
-        events, params, _ = record_events(mcap)
-        timeline = next((e for e in events if e.get("event") == "timeline"), None)
-        n_target = int(params.get("target_samples", 0))
-        if msg.purpose == 1 or timeline is None or n_target <= 0:
-            raise RunsError("--section: the record does not state the target section of this drive")
-        lead = int(timeline["lead_samples"])
-        data = data[lead:lead + n_target]
-    stem = f"drive_k{max(args.iteration, 0):02d}" + ("" if args.section else "_played")
+                        + (" (the record is cut short)" if st.truncated else ""))
+    data = _section(mcap, msg, msg.data) if args.section else msg.data
+    stem = f"drive_k{max(args.iteration, 0):02d}"
     if args.purpose not in ("accepted", "initial", "iteration"):
-        stem = f"{args.purpose}_k{args.iteration:02d}" + ("" if args.section else "_played")
-    th = TimeHistory(data=data, sample_rate=fs, channel_names=tuple(names), units=tuple(units),
+        stem = f"{args.purpose}_k{args.iteration:02d}"
+    stem += "" if args.section else "_played"
+    th = TimeHistory(data=data, sample_rate=msg.sample_rate, channel_names=tuple(msg.names), units=tuple(msg.units),
                      source=f"{run.name}:{msg.id}")
-    outputs = [Path(args.output)] if args.output else [run / f"{stem}.rsp", run / f"{stem}.csv"]
-    for out in outputs:
+    for out in ([Path(args.output)] if args.output else [run / f"{stem}.rsp", run / f"{stem}.csv"]):
         write_time_history(out, th)
         print(f"runs: wrote {out} ({th.num_samples} samples x {th.num_channels}, drive {msg.id})")
     if count > 1:
@@ -311,11 +302,36 @@ def cmd_export(args) -> int:
     return EXIT_OK
 
 
+def cmd_recover(args) -> int:
+    from .record.recover import recover
+    run = resolve_run(args.run, args.dir)
+    mcap = run / MCAP_NAME
+    if not mcap.exists():
+        raise RunsError(f"{run}: no {MCAP_NAME} to recover")
+    rec = recover(mcap)
+    last = rec.last_playout
+    print(f"runs: recovered {rec.path}: {rec.messages} messages in {rec.chunks} chunks, {rec.bytes_kept:,d} bytes "
+          f"kept, {rec.bytes_dropped:,d} dropped ({rec.reason or 'torn tail'})")
+    print("runs: last complete playout: " + (f"{last.get('seq')} {last.get('purpose')} k={last.get('iteration')} "
+                                             f"{last.get('drive_id')}" if last else "none"))
+    print(f"runs: the original is kept as {rec.kept}")
+    return EXIT_OK
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``runs: error: ...``, exit 2)."""
+
+    def error(self, message: str):
+        print(f"runs: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="runs", description="List, inspect and export drive-file campaign runs.")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = _Parser(prog="runs", description="list, show and export the runs of iterate; recover a record")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     a = sub.add_parser("list", help="list the runs of an output directory")
-    a.add_argument("--dir", default="runs", help="output directory (iterate's output_dir), default runs")
+    a.add_argument("directory", nargs="?", help="output directory (iterate's output_dir), default runs")
+    a.add_argument("--dir", default="runs", help="the same, as an option")
     a.set_defaults(func=cmd_list)
     b = sub.add_parser("show", help="iterations, playouts, errors and files of a run")
     b.add_argument("run", help="run name under --dir (latest works), run directory or campaign.mcap")
@@ -326,29 +342,36 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("run")
     c.add_argument("--dir", default="runs")
     c.add_argument("--iteration", "-k", type=int, required=True, help="iteration k (0 = initial drive)")
-    c.add_argument("--purpose", default="accepted",
-                   choices=["accepted", "initial", "iteration", "estimating", "rejected", "identification"],
+    c.add_argument("--purpose", default="accepted", choices=list(WANTED),
                    help="which playout of the iteration (default: the accepted drive)")
     c.add_argument("--section", action="store_true", help="target section only (drop lead-in/out)")
     c.add_argument("--output", "-o", help="file to write (.rsp/.tim/.drv/.csv); default both into the run dir")
     c.set_defaults(func=cmd_export)
+    d = sub.add_parser("recover", help="make a campaign.mcap cut short by a crash a complete file")
+    d.add_argument("run")
+    d.add_argument("--dir", default="runs")
+    d.set_defaults(func=cmd_recover)
     return p
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    from .core.atomic import OutputError
+    from .core.records import InputError
+    try:
+        args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
     try:
         return args.func(args)
-    except RunsError as exc:
+    except (RunsError, RecordError, InputError) as exc:
         print(f"runs: error: {exc}", file=sys.stderr)
         return EXIT_BAD
-    except Exception as exc:  # bad files: one line, not a traceback
-        from .core.records import InputError
-        if isinstance(exc, InputError):
-            print(f"runs: error: {exc}", file=sys.stderr)
-            return EXIT_BAD
-        raise
+    except OutputError as exc:
+        print(f"runs: error: {exc}", file=sys.stderr)
+        return EXIT_OUTPUT
+    except OSError as exc:   # anything else the file system says: one line
+        print(f"runs: error: {getattr(exc, 'filename', None) or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD
 
 
 if __name__ == "__main__":

@@ -224,14 +224,17 @@ class _Cdr:
         return text
 
 
-def time_history(data: bytes) -> TimeHistoryRecord:
-    """Decode a rig_msgs/TimeHistory (CDR, little endian) with numpy."""
+def time_history(data: bytes, samples: bool = True) -> TimeHistoryRecord:
+    """Decode a rig_msgs/TimeHistory (CDR, little endian) with numpy; ``samples=False`` stops
+    after the scalar fields (``names``, ``units`` empty, ``data`` 0 x 0)."""
     c = _Cdr(data)
     sec, nsec = c.take("i"), c.take("I")
     c.string()
     rid, rig = c.string(), c.string()
     kind, purpose, iteration, fs = c.take("B"), c.take("B"), c.take("i"), c.take("d")
     names, units, cols = [], [], []
+    if not samples:
+        return TimeHistoryRecord(sec * 10**9 + nsec, rid, rig, kind, purpose, iteration, fs, [], [], np.zeros((0, 0)))
     for _ in range(c.take("I")):
         names.append(c.string())
         units.append(c.string())

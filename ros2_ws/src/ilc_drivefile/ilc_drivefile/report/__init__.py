@@ -1,0 +1,101 @@
+"""The campaign report in the run directory: PNG figures, pseudo-damage ratios and report.md.
+
+:func:`write_report` draws (:mod:`.figures`, one function per figure):
+
+* ``frf_magnitude.png``: |G(f)| of every response/drive pair with each response's multiple
+  coherence on a second axis; ``frf_phase.png``: the phase;
+* ``convergence.png``: relative RMS error (eq 39) per channel against iteration, tolerance line;
+* ``target_vs_response.png``, ``error.png``, ``psd.png``: target and response of the last
+  accepted iteration, their difference, their Welch PSDs;
+* ``damage.png``: rainflow pseudo-damage ratio response/target per channel (S-N slope m);
+
+and writes ``report.md`` (:mod:`.markdown`) linking them, with the numbers. Every file is
+written atomically. It returns ``{"report": {...}}`` for summary.json: the figure files, the
+final errors and the damage ratios.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from ..core.atomic import atomic_write_bytes, atomic_write_text
+from ..core.damage import damage_ratio, pseudo_damage
+from . import figures as fig
+from .markdown import FIGURES, report_markdown
+
+__all__ = ["FIGURES", "write_report"]
+
+
+def _num(x: float) -> Optional[float]:
+    x = float(x)
+    return round(x, 6) if math.isfinite(x) else None
+
+
+def final_response(result) -> tuple[Optional[int], Optional[np.ndarray], Optional[Sequence[float]]]:
+    """(iteration, response over the target section, its rms_error_pct) of the last accepted iteration."""
+    accepted = [r for r in result.iterations if getattr(r, "accepted", True)]
+    if not accepted:
+        return None, None, None
+    last = accepted[-1]
+    y = getattr(result, "final_response", None)
+    if y is None:
+        y = last.response
+    return int(last.iteration), (None if y is None else np.asarray(y, dtype=np.float64)), last.rms_error_pct
+
+
+def _damage(r: np.ndarray, y: np.ndarray, names, slope_m: float, k: int) -> tuple[dict[str, Any], np.ndarray]:
+    ratio = damage_ratio(y, r, slope_m)
+    return {"slope_m": float(slope_m), "iteration": k, "channels": {
+        fig.name(names, c): {"target": _num(pseudo_damage(r[:, c], slope_m)),
+                             "response": _num(pseudo_damage(y[:, c], slope_m)), "ratio": _num(ratio[c])}
+        for c in range(r.shape[1])}}, ratio
+
+
+def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channel_names: Sequence[str],
+                 units: Sequence[str], drive_channels: Sequence[str], drive_units: Sequence[str],
+                 slope_m: float = 5.0) -> dict[str, Any]:
+    """Draw the figures and write report.md into ``run_dir``; returns ``{"report": {...}}``."""
+    run_dir = Path(run_dir)
+    fs, names, units = float(sample_rate), list(channel_names), list(units)
+    target = np.asarray(target, dtype=np.float64)
+    figures: dict[str, str] = {}
+    notes: list[str] = []
+
+    def save(key: str, data: bytes) -> None:
+        atomic_write_bytes(run_dir / f"{key}.png", data)
+        figures[key] = f"{key}.png"
+
+    est, band = result.estimate, tuple(result.config.band)
+    if est is not None:
+        for key, phase in (("frf_magnitude", False), ("frf_phase", True)):
+            save(key, fig.frf(est, band, names, units, list(drive_channels), list(drive_units), phase=phase))
+    else:
+        notes.append("no FRF: the identification did not complete")
+    if result.iterations:
+        ks = [r.iteration for r in result.iterations]
+        errors = np.array([r.rms_error_pct for r in result.iterations])
+        save("convergence", fig.convergence(ks, errors, names, result.config.tolerance_pct,
+                                            f"{result.config.method}: {result.stop_reason}"))
+    else:
+        notes.append("no iteration completed")
+    damage: dict[str, Any] = {}
+    k, y, errs = final_response(result)
+    if y is not None:
+        n = min(y.shape[0], target.shape[0])
+        r, y = target[:n], y[:n]
+        t = np.arange(n) / fs
+        save("target_vs_response", fig.target_vs_response(t, r, y, names, units, k))
+        save("error", fig.error(t, r - y, names, units, errs))
+        save("psd", fig.psd(r, y, fs, names, units))
+        damage, ratio = _damage(r, y, names, slope_m, k)
+        save("damage", fig.damage(ratio, names, slope_m, k))
+    final = None
+    if errs is not None:
+        final = {"iteration": k, "rms_error_pct": {fig.name(names, c): _num(v) for c, v in enumerate(errs)},
+                 "max_rms_error_pct": _num(np.max(errs))}
+    atomic_write_text(run_dir / "report.md", report_markdown(result, names, figures, damage, notes))
+    return {"report": {"markdown": "report.md", "figures": figures, "final": final,
+                       "pseudo_damage": damage or None, "notes": notes}}
