@@ -303,11 +303,14 @@ def cmd_export(args) -> int:
 
 
 def cmd_recover(args) -> int:
-    from .record.recover import recover
+    from .record.recover import is_complete, recover
     run = resolve_run(args.run, args.dir)
     mcap = run / MCAP_NAME
     if not mcap.exists():
         raise RunsError(f"{run}: no {MCAP_NAME} to recover")
+    if is_complete(mcap):
+        print(f"runs: {mcap} is complete (it ends with its summary and footer); nothing to recover")
+        return EXIT_OK
     rec = recover(mcap)
     last = rec.last_playout
     print(f"runs: recovered {rec.path}: {rec.messages} messages in {rec.chunks} chunks, {rec.bytes_kept:,d} bytes "

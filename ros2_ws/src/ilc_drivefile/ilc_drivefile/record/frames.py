@@ -17,10 +17,11 @@ DEFAULT_MAX_RATE_HZ = 50.0
 
 
 def bucket_size(sample_rate: float, max_rate_hz: float = DEFAULT_MAX_RATE_HZ) -> int:
-    """Samples per bucket so that ``2 * sample_rate / b <= max_rate_hz`` (1: every sample)."""
+    """The smallest bucket whose frame rate (``sample_rate`` for b = 1, ``2 sample_rate / b``
+    above) is at most ``max_rate_hz``."""
     if max_rate_hz >= sample_rate:
         return 1
-    return max(1, math.ceil(2.0 * sample_rate / max_rate_hz))
+    return max(2, math.ceil(2.0 * sample_rate / max_rate_hz))
 
 
 def envelope(data: np.ndarray, bucket: int) -> tuple[np.ndarray, np.ndarray]:
