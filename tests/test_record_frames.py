@@ -33,7 +33,7 @@ def test_envelope_holds_each_buckets_extremes_in_time_order():
             order = (lo, hi) if seg[:, c].argmin() <= seg[:, c].argmax() else (hi, lo)
             assert (v[2 * j, c], v[2 * j + 1, c]) == order
     np.testing.assert_array_equal(pos[0::2], np.arange(11) * 10)
-    np.testing.assert_array_equal(pos[1::2], np.arange(11) * 10 + [5] * 10 + [1])   # last bucket: 3 samples
+    np.testing.assert_array_equal(pos[1::2], np.arange(11) * 10 + np.array([5] * 10 + [1]))   # last bucket: 3 samples
     assert v.max() == x.max() and v.min() == x.min()                                  # peaks are kept
 
 
