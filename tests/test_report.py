@@ -62,6 +62,38 @@ def test_report_states_the_errors_and_the_damage(finished):
         assert f"{r.max_rms_error_pct:.3f}" in md
 
 
+def test_every_file_is_written_atomically(finished):
+    names = sorted(p.name for p in finished["run"].iterdir())
+    assert not [n for n in names if n.startswith(".")]            # no temporary file left
+    assert names == sorted(["report.md"] + list(finished["out"]["report"]["figures"].values()))
+
+
+def test_the_report_uses_the_results_final_response(tmp_path):
+    """The new core keeps only the last accepted response, as ``result.final_response``."""
+    from dataclasses import replace
+    from ilc_drivefile.core.campaign import CampaignConfig, run_campaign
+    from ilc_drivefile.report import final_response, write_report
+    from rig_sim.core.published import benign_linear_rig
+    rig, target = benign_linear_rig(), road_like_target(2.0)
+    result = run_campaign(rig, target, CampaignConfig(method="classical", identification_s=16.0, nfft=256,
+                                                      max_iterations=1))
+    last = result.iterations[-1].response
+    result.iterations = [replace(r, drive=None, response=None) for r in result.iterations]
+
+    class WithFinal:
+        def __init__(self, res):
+            self.__dict__.update(res.__dict__)
+            self.final_response = last
+            self.total_playouts = res.total_playouts
+
+    res = WithFinal(result)
+    k, y, errs = final_response(res)
+    assert k == 1 and y is last and list(errs) == list(result.iterations[-1].rms_error_pct)
+    out = write_report(tmp_path, res, target, 256.0, rig.response_channels, rig.response_units,
+                       rig.drive_channels, rig.drive_units)
+    assert "target_vs_response" in out["report"]["figures"] and out["report"]["pseudo_damage"]
+
+
 def test_report_of_a_campaign_that_failed_before_any_iteration(tmp_path):
     from ilc_drivefile.core.campaign import CampaignConfig, CampaignResult
     from ilc_drivefile.report import write_report
