@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import io
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,14 +13,16 @@ from conftest import road_like_target
 pytest.importorskip("rig_msgs.msg")
 
 
-def test_attach_campaign_record_over_ros_logs_the_wire_and_an_interlock(ros, tmp_path):
+def test_the_recording_over_ros_logs_the_wire_and_an_interlock(ros, tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     from rclpy.parameter import Parameter
     from ilc_drivefile.core.campaign import run_campaign
     from ilc_drivefile.core.records import TimeHistory
-    from ilc_drivefile.iterate import Observers, attach_campaign_record
+    from ilc_drivefile.core.campaign import Observers
     from ilc_drivefile.node import IlcNode
+    from ilc_drivefile.recording import CampaignRecording
+    from ilc_drivefile.rundir import RunDirectory
     from rig_sim.node import RigSimNode
 
     target = road_like_target(4.0)
@@ -30,18 +33,16 @@ def test_attach_campaign_record_over_ros_logs_the_wire_and_an_interlock(ros, tmp
     info = ilc.rig.wait_for_rig(10.0)
     th = TimeHistory(data=target, sample_rate=info.sample_rate, channel_names=tuple(info.response_channels),
                      units=tuple(info.response_units))
-    cfg = ilc.settings.config
-    cfg.method, cfg.identification_s, cfg.identification_level, cfg.nfft = "classical", 16.0, 0.005, 256
+    cfg = replace(ilc.settings.config, method="classical", identification_s=16.0, identification_level=0.005, nfft=256)
     out = io.StringIO()
-    observers, finish = attach_campaign_record(ilc, tmp_path, th, info, ilc.settings, out=out)
-    result = run_campaign(ilc.rig, target, cfg, Observers(*observers))
+    recording = CampaignRecording(ilc, RunDirectory(tmp_path), th, info, out=out)
+    result = run_campaign(ilc.rig, target, cfg, Observers(*recording.observers))
     assert result.failed and "tripped" in result.stop_reason
-    extra = finish(result)
-    assert finish(result) is extra                      # idempotent
+    extra = recording.close(result)
+    assert recording.close(result) is extra             # idempotent
     json.dumps(extra, allow_nan=False)
     assert out.getvalue() == ""                         # not a terminal: no progress line
-    assert (tmp_path / "foxglove_layout.json").exists() and (tmp_path / "report.md").exists()
-    assert set(extra) >= {"mcap", "report", "foxglove_layout"} and "error" not in extra["mcap"]
+    assert extra["file"] == "campaign.mcap" and "error" not in extra
     msgs: dict[str, list] = {}
     with open(tmp_path / "campaign.mcap", "rb") as fh:
         for _, ch, _, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():

@@ -19,8 +19,9 @@ T_START = 1_700_000_000 * 10**9
 
 
 def small_config(**kw):
-    from ilc_drivefile.core.campaign import CampaignConfig
-    base = dict(method="qnilc", identification_s=16.0, nfft=256, max_iterations=2, tolerance_pct=1e-3)
+    from ilc_drivefile.core.campaign import CampaignConfig, QnilcOptions
+    base = dict(method="qnilc", qnilc=QnilcOptions(), identification_s=16.0, nfft=256, max_iterations=2,
+                tolerance_pct=1e-3)
     base.update(kw)
     return CampaignConfig(**base)
 
@@ -45,6 +46,9 @@ class Keep:
 
     def iteration_done(self, rec, converged):
         self.records.append(rec)
+
+    def checkpoint(self, state):
+        pass
 
 
 class FanOut:

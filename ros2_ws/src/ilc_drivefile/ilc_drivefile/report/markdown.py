@@ -18,7 +18,7 @@ FIGURES = {
 def _head(result) -> list[str]:
     from rig_contract.reports import playouts_total
     cfg = result.config
-    extra = f", gain {cfg.gain:g}" if cfg.method == "classical" else f", step {cfg.step:g}"
+    extra = f", gain {cfg.gain:g}" if cfg.method == "classical" else f", step {cfg.qnilc.step:g}"
     return ["# Drive-file campaign report", "",
             f"- method: **{cfg.method}**{extra}",
             f"- result: **{'converged' if result.converged else 'not converged'}** — {result.stop_reason}"
