@@ -205,7 +205,7 @@ def test_every_playout_reads_back_with_its_values(campaign):
         assert [c.unit for c in r.channels] == campaign["rig"].response_units and d.sample_rate == FS
     assert "/campaign/error" not in msgs                          # full errors only on request
     (_, tmsg), = msgs["/campaign/target"]
-    np.testing.assert_array_equal(array_of(tmsg), target)         # the target exactly
+    np.testing.assert_array_equal(array_of(tmsg), f32(target))    # at the record's precision
     reports = [m for _, m in msgs["/campaign/iteration_report"]]
     assert [m.iteration for m in reports] == [r.iteration for r in result.iterations]
     for m, r in zip(reports, result.iterations):

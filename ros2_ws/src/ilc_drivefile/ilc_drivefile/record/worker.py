@@ -6,6 +6,10 @@ slot of a bounded semaphore before they are queued: at most ``max_playouts`` wai
 and the campaign waits for a slot when the writer falls that far behind. A failure of the
 file (disk full, permission) is kept in :attr:`RecordWorker.error`; later jobs are dropped
 so the campaign is never stopped by its record.
+
+The thread runs at the lowest CPU priority (``nice`` 19 on Linux, where a thread has its own
+nice value): it takes a core only when the campaign's update does not, and on a real rig it
+has the whole next playout to catch up.
 """
 from __future__ import annotations
 
@@ -37,7 +41,7 @@ class RecordWorker:
     """The writer thread and the file it owns (see the module docstring)."""
 
     def __init__(self, path: str | os.PathLike, *, library: str, compression_level: int = 3, fsync: bool = True,
-                 max_playouts: int = 2) -> None:
+                 max_playouts: int = 2, nice: int = 19) -> None:
         try:
             self.file = McapFile(path, profile=PROFILE, library=library, compression_level=compression_level,
                                  fsync=fsync)
@@ -53,6 +57,7 @@ class RecordWorker:
         self._small_bytes = 0
         self._jobs: "queue.Queue[Any]" = queue.Queue()
         self._slots = threading.BoundedSemaphore(max(1, int(max_playouts)))
+        self._nice = int(nice)
         self._thread = threading.Thread(target=self._run, name="campaign-record", daemon=True)
         self._thread.start()
 
@@ -87,6 +92,11 @@ class RecordWorker:
 
     # -- the writer thread ----------------------------------------------------------------
     def _run(self) -> None:
+        if self._nice:
+            try:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self._nice)
+            except (AttributeError, OSError):   # not Linux, or not allowed: normal priority
+                pass
         while True:
             item = self._jobs.get()
             if item is _STOP:

@@ -8,8 +8,8 @@ background thread (:mod:`.worker`). ``close(result)`` ends the record and return
 merge into summary.json. No ROS subscription and no run-directory logic here: the caller wires
 those (see docs/campaign_record.md, "Wiring").
 
-Precision: with ``precision="float32"`` (the default) drives, responses and frames are
-stored at float32 precision (a 24-bit mantissa, 6e-8 relative: the precision of an RPC III
+Precision: with ``precision="float32"`` (the default) the target, drives, responses and
+frames are stored at float32 precision (a 24-bit mantissa, 6e-8 relative: the precision of an RPC III
 FLOATING_POINT drive file) in the messages' float64 fields, which zstd then compresses to
 about half; ``"float64"`` keeps every bit and makes the record about 1.7x larger.
 """
@@ -108,7 +108,7 @@ class CampaignRecorder(Observer):
             "full_error": sig.full_error, "parameters": self.parameters})
         meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in info.items()}
         target = serialize(time_history_msg(
-            sig.target, sample_rate=self.timeline.fs, names=sig.channel_names, units=sig.units, kind="target",
+            sig.target.astype(PRECISIONS[self.precision]).astype(np.float64), sample_rate=self.timeline.fs, names=sig.channel_names, units=sig.units, kind="target",
             purpose="target", record_id=f"{self.campaign_id}-target", header=header(self.timeline.ns(0.0))))
         self._worker.submit(lambda w: w.file.add_metadata("campaign", meta))
         self._small("/campaign/parameters", 0.0, string_msg(info))
