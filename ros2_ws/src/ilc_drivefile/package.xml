@@ -8,12 +8,18 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>rig_msgs</exec_depend>
+  <exec_depend>rig_contract</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- The campaign record also needs the PyPI packages mcap, mcap-ros2-support and zstandard
+       (requirements/python.txt, installed by scripts/env.sh); they have no rosdep keys that
+       work in the wheel-based set-up, so rosdep does not install them. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -29,14 +29,13 @@ import sys
 from pathlib import Path
 from typing import Any, Optional
 
-from .record.reader import RecordError, Status, iter_messages, json_string, time_history
+from .record.reader import RecordError, Status, iter_messages, json_string, purpose_codes, time_history
 from .record.topics import MCAP_NAME
 
 EXIT_OK, EXIT_BAD, EXIT_OUTPUT = 0, 2, 4
-PURPOSE_NAMES = {0: "unspecified", 1: "identification", 2: "initial", 3: "estimating", 4: "iteration",
-                 5: "rejected", 10: "target"}
-WANTED = {"accepted": {2, 4}, "initial": {2}, "iteration": {4}, "estimating": {3}, "rejected": {5},
-          "identification": {1}}
+#: --purpose -> the TimeHistory purposes it selects ("accepted": the drive of the iteration)
+WANTED = {"accepted": ("initial", "iteration"), "initial": ("initial",), "iteration": ("iteration",),
+          "estimating": ("estimating",), "rejected": ("rejected",), "identification": ("identification",)}
 
 
 class RunsError(Exception):
@@ -62,11 +61,13 @@ def record_events(path: Path) -> tuple[list[dict[str, Any]], dict[str, Any], Sta
 
 def find_drive(path: Path, iteration: int, purpose: str = "accepted"):
     """The last /campaign/drive of an iteration and purpose: (decoded record or None, matches, status)."""
-    wanted = WANTED.get(purpose)
-    if wanted is None:
+    if purpose not in WANTED:
         raise RunsError(f"--purpose: unknown purpose {purpose!r}")
-    found, count, st = None, 0, Status()
+    found, count, st, wanted = None, 0, Status(), None
     for _, _, data in iter_messages(path, {"/campaign/drive"}, st):
+        if wanted is None:     # the codes from the record's own TimeHistory definition
+            codes = purpose_codes(st)
+            wanted = {codes[p] for p in WANTED[purpose] if p in codes}
         head = time_history(data, samples=False)
         if head.purpose in wanted and (purpose == "identification" or head.iteration == iteration):
             found, count = data, count + 1
@@ -266,11 +267,11 @@ def cmd_show(args) -> int:
     return EXIT_OK
 
 
-def _section(mcap: Path, msg, data):
+def _section(mcap: Path, msg, data, st: Status):
     events, params, _ = record_events(mcap)
     timeline = next((e for e in events if e.get("event") == "timeline"), None)
     n_target = int(params.get("target_samples", 0) or 0)
-    if msg.purpose == 1 or timeline is None or n_target <= 0:
+    if msg.purpose == purpose_codes(st).get("identification") or timeline is None or n_target <= 0:
         raise RunsError("--section: the record does not state the target section of this drive")
     lead = int(timeline["lead_samples"])
     return data[lead:lead + n_target]
@@ -287,7 +288,7 @@ def cmd_export(args) -> int:
     if msg is None:
         raise RunsError(f"{run}: no {args.purpose} drive of iteration {args.iteration} in {MCAP_NAME}"
                         + (" (the record is cut short)" if st.truncated else ""))
-    data = _section(mcap, msg, msg.data) if args.section else msg.data
+    data = _section(mcap, msg, msg.data, st) if args.section else msg.data
     stem = f"drive_k{max(args.iteration, 0):02d}"
     if args.purpose not in ("accepted", "initial", "iteration"):
         stem = f"{args.purpose}_k{args.iteration:02d}"

@@ -7,30 +7,15 @@ TimeHistory and SampleFrame messages go through :mod:`.cdr`. Values are JSON-cle
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 import numpy as np
 
 
 def clean(value: Any) -> Any:
-    """JSON-safe copy: numpy to Python, NaN/Inf to None, tuples to lists."""
-    if isinstance(value, dict):
-        return {str(k): clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return clean(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if value is None or isinstance(value, str):
-        return value
-    return str(value)
+    """JSON-safe copy (numpy to Python, NaN/Inf to None): summary.json's :func:`~ilc_drivefile.summary.plain`."""
+    from ..summary import plain
+    return plain(value)
 
 
 def serialize(msg: Any) -> bytes:

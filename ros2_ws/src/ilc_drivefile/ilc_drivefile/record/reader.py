@@ -250,6 +250,15 @@ def time_history(data: bytes, samples: bool = True) -> TimeHistoryRecord:
     return TimeHistoryRecord(sec * 10**9 + nsec, rid, rig, kind, purpose, iteration, fs, names, units, arr)
 
 
+def purpose_codes(status: Status) -> dict[str, int]:
+    """``{purpose name: code}`` from the record's own rig_msgs/TimeHistory definition."""
+    from rig_contract.codes import constants_from_definition
+    for name, _enc, data in status.schemas.values():
+        if name in ("rig_msgs/msg/TimeHistory", "rig_msgs/TimeHistory"):
+            return constants_from_definition(data.decode("utf-8").split("\n" + "=" * 80)[0], "PURPOSE_")
+    return {}
+
+
 def decoder_for(status: Status, topic: str):
     """An ``mcap_ros2`` decoder (bytes -> message object) for a topic of the record."""
     from mcap.records import Schema
