@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import os
 import struct
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -108,26 +107,20 @@ class Chunk:
 
 
 def chunk_records(body: bytes, validate: bool = True) -> Iterator[tuple[int, int, bytes]]:
-    """``(opcode, offset in the chunk, record body)`` of the records in a chunk."""
-    t0, t1, size, crc = struct.unpack_from("<QQQI", body)
-    comp, pos = _string(body, 28)
-    n, = struct.unpack_from("<Q", body, pos)
-    data = body[pos + 8:pos + 8 + n]
-    if comp == "zstd":
-        import zstandard
-        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    elif comp == "lz4":
-        import lz4.frame
-        data = lz4.frame.decompress(data)
-    elif comp:
-        raise ValueError(f"unknown chunk compression {comp!r}")
-    if len(data) != size or (validate and crc and zlib.crc32(data) != crc):
-        raise ValueError("chunk does not match its size or CRC")
-    pos = 0
-    while pos + 9 <= len(data):
-        op, length = struct.unpack_from("<BQ", data, pos)
-        yield op, pos, data[pos + 9:pos + 9 + length]
-        pos += 9 + length
+    """``(opcode, offset in the chunk, record body)`` of the records in a chunk record's body
+    (decompressed by ``mcap``: zstd, lz4 or none; ValueError when size or CRC do not match)."""
+    import io
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+    from mcap.stream_reader import get_chunk_data_stream
+    chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
+    stream, size = get_chunk_data_stream(chunk, validate_crc=validate)
+    if size != chunk.uncompressed_size:
+        raise ValueError(f"chunk holds {size} bytes, its header says {chunk.uncompressed_size}")
+    while stream.count + 9 <= size:
+        pos = stream.count
+        op, length = stream.read1(), stream.read8()
+        yield op, pos, stream.read(length)
 
 
 def iter_messages(path: str | os.PathLike, topics: Optional[set[str]] = None,
