@@ -117,15 +117,33 @@ class McapFile:
     """Writes one MCAP file; not thread safe (one writer thread owns it)."""
 
     def __init__(self, path: str | os.PathLike, *, profile: str, library: str, compression_level: int = 3,
-                 fsync: bool = True) -> None:
+                 fsync: bool = True, append: bool = False) -> None:
+        """A new file, or with ``append`` an existing complete one continued: its summary is
+        read back and the data section goes on where it ended."""
         self.path = os.fspath(path)
-        self._fh = open(self.path, "wb")
         self._fsync = fsync
         self._cctx = zstandard.ZstdCompressor(level=compression_level)
-        self._state = SummaryState()
         self._summary_at: int | None = None    # where the provisional summary starts (DataEnd)
+        if append:
+            self._state, self._summary_at = read_state(self.path)
+            self._fh = open(self.path, "r+b")
+            return
+        self._state = SummaryState()
+        self._fh = open(self.path, "wb")
         self._fh.write(MAGIC)
         self._fh.write(_record(Header(profile=profile, library=library)))
+
+    @property
+    def schemas(self) -> dict[int, Schema]:
+        return self._state.schemas
+
+    @property
+    def channels(self) -> dict[int, Channel]:
+        return self._state.channels
+
+    @property
+    def counts(self) -> dict[int, int]:
+        return self._state.counts
 
     # -- registration --------------------------------------------------------------------
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
@@ -229,6 +247,26 @@ class McapFile:
     @property
     def message_count(self) -> int:
         return sum(self._state.counts.values())
+
+
+def read_state(path: str) -> tuple[SummaryState, int]:
+    """The summary of a complete file, and where its DataEnd record starts (to continue it)."""
+    from mcap.reader import SeekingReader
+    with open(path, "rb") as fh:
+        reader = SeekingReader(fh)
+        summary = reader.get_summary()
+        fh.seek(-(8 + 9 + 20), os.SEEK_END)
+        op, _length, summary_start = struct.unpack("<BQQ", fh.read(17))
+        data_end = summary_start - 13
+        fh.seek(data_end)
+        if op != int(Opcode.FOOTER) or summary is None or fh.read(1) != bytes([int(Opcode.DATA_END)]):
+            raise ValueError(f"{path}: no summary to continue the file from")
+    st = summary.statistics
+    state = SummaryState(schemas=dict(summary.schemas), channels=dict(summary.channels),
+                         chunk_indexes=list(summary.chunk_indexes), metadata_indexes=list(summary.metadata_indexes),
+                         counts=dict(st.channel_message_counts) if st else {},
+                         start_time=st.message_start_time if st else 0, end_time=st.message_end_time if st else 0)
+    return state, data_end
 
 
 def write_message_indexes(fh, channels: np.ndarray, times: np.ndarray, offsets: np.ndarray) -> dict[int, int]:

@@ -87,11 +87,15 @@ def scan(path: str | os.PathLike, status: Optional[Status] = None) -> Iterator[t
                 topic, pos = _string(body, 4)
                 enc, _ = _string(body, pos)
                 st.channels.setdefault(cid, (topic, sid, enc))
-            yield op, offset, body
             if op == OP_FOOTER:
+                if fh.read(9) != MAGIC:
+                    st.error = f"the footer at byte {offset} is not followed by the closing magic"
+                    return
+                yield op, offset, body
                 st.truncated = False
                 st.error = ""
                 return
+            yield op, offset, body
 
 
 def _string(buf: bytes, pos: int) -> tuple[str, int]:

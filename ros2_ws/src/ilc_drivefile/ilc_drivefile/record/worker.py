@@ -41,18 +41,25 @@ class RecordWorker:
     """The writer thread and the file it owns (see the module docstring)."""
 
     def __init__(self, path: str | os.PathLike, *, library: str, compression_level: int = 3, fsync: bool = True,
-                 max_playouts: int = 2, nice: int = 19) -> None:
+                 max_playouts: int = 2, nice: int = 19, append: bool = False) -> None:
         try:
             self.file = McapFile(path, profile=PROFILE, library=library, compression_level=compression_level,
-                                 fsync=fsync)
+                                 fsync=fsync, append=append)
         except OSError as exc:
             raise OutputError(path, exc.strerror or str(exc), exc.errno) from None
+        except ValueError as exc:   # append: the file is not a complete MCAP
+            raise OutputError(path, f"cannot continue the record: {exc}") from None
         self.path = os.fspath(path)
         self.error: Optional[OutputError] = None
         self.counts: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
+        if append:   # take up the channels, schemas and sequence numbers of the file
+            self._schemas = {s.name: sid for sid, s in self.file.schemas.items()}
+            self._channels = {c.topic: cid for cid, c in self.file.channels.items()}
+            self._seq = dict(self.file.counts)
+            self.counts = {self.file.channels[c].topic: n for c, n in self.file.counts.items() if c in self.file.channels}
         self._small: list[Entry] = []
         self._small_bytes = 0
         self._jobs: "queue.Queue[Any]" = queue.Queue()

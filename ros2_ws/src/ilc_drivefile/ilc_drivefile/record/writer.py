@@ -8,6 +8,10 @@ background thread (:mod:`.worker`). ``close(result)`` ends the record and return
 merge into summary.json. No ROS subscription and no run-directory logic here: the caller wires
 those (see docs/campaign_record.md, "Wiring").
 
+``resume=True`` continues an existing ``path`` (a resumed campaign): a record cut short is
+recovered first (:mod:`.recover`), the file goes on where its data ends, and the timeline,
+playout numbers and drive ids are taken up from its events (:mod:`.resume`).
+
 Precision: with ``precision="float32"`` (the default) the target, drives, responses and
 frames are stored at float32 precision (a 24-bit mantissa, 6e-8 relative: the precision of an RPC III
 FLOATING_POINT drive file) in the messages' float64 fields, which zstd then compresses to
@@ -44,7 +48,7 @@ class CampaignRecorder(Observer):
                  method: Optional[str] = None, tolerance_pct: Optional[float] = None, rig_name: str = "",
                  gap_s: float = 2.0, frame_rate_hz: float = DEFAULT_MAX_RATE_HZ, precision: str = "float32",
                  full_error: bool = False, compression_level: int = 3, max_queued_playouts: int = 2,
-                 fsync: bool = True, start_time_ns: Optional[int] = None) -> None:
+                 fsync: bool = True, start_time_ns: Optional[int] = None, resume: bool = False) -> None:
         if precision not in PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         from rig_contract.codes import PURPOSE_CODES as codes
@@ -59,6 +63,10 @@ class CampaignRecorder(Observer):
         self.precision = precision
         self.frame_rate_hz = float(frame_rate_hz)
         target = np.asarray(target, dtype=np.float64)
+        before = _continued(path) if resume else None
+        if before is not None and before.t_start_ns is not None:
+            start_time_ns = int(before.t_start_ns)
+            gap_s = float(before.gap_s if before.gap_s is not None else gap_s)
         t_start = start_time_ns if start_time_ns is not None else (time.time_ns() // 10**9) * 10**9
         self.timeline = Timeline(int(t_start), sample_rate, target.shape[0], gap_s)
         self.signals = Signals(self.timeline, self.campaign_id, str(rig_name), self.channel_names,
@@ -67,7 +75,7 @@ class CampaignRecorder(Observer):
                                bool(full_error))
         self._lock = threading.RLock()
         self._worker = RecordWorker(path, library="ilc_drivefile.record", compression_level=compression_level,
-                                    fsync=fsync, max_playouts=max_queued_playouts)
+                                    fsync=fsync, max_playouts=max_queued_playouts, append=before is not None)
         self._seq = 0
         self._cursor_s = 0.0                       # campaign time between playouts
         self._current: Optional[dict[str, Any]] = None
@@ -78,7 +86,25 @@ class CampaignRecorder(Observer):
         self._frf_logged = False
         self._closed = False
         self._summary: Optional[dict[str, Any]] = None
-        self._write_start()
+        if before is None:
+            self._write_start()
+        else:
+            self._take_up(before)
+
+    def _take_up(self, before) -> None:
+        """Continue a record (``resume``): its timeline, playout numbers and drive ids."""
+        tl = before.timeline or {}
+        self.timeline.identification_end_s = before.identification_end_s
+        if tl.get("iteration_origin_s") is not None:
+            self.timeline.iteration_origin_s = float(tl["iteration_origin_s"])
+            self.timeline.window_s = float(tl["window_s"])
+            self.timeline.record_samples = int(tl["record_samples"])
+        self._seq, self._cursor_s = before.seq, before.cursor_s
+        self._drive_ids, self._target_windows = dict(before.drive_ids), set(before.target_windows)
+        self._frf_logged = before.frf_logged
+        self._event("resumed", self._cursor_s, playouts_recorded=before.playouts, last_seq=before.seq,
+                    parameters=self.parameters)
+        self._checkpoint()
 
     # -- helpers ---------------------------------------------------------------------------
     @property
@@ -305,3 +331,20 @@ class CampaignRecorder(Observer):
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _continued(path: str | os.PathLike):
+    """The recorded state of an existing record to continue (recovered first when cut short),
+    or None when there is none."""
+    from ..core.atomic import OutputError
+    from .reader import RecordError
+    from .recover import is_complete, recover
+    from .resume import recorded_state
+    if not os.path.exists(path) or os.path.getsize(path) == 0:
+        return None
+    try:
+        if not is_complete(path):
+            recover(path)
+        return recorded_state(path)
+    except RecordError as exc:
+        raise OutputError(path, f"cannot continue the record: {exc}") from None
