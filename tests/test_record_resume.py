@@ -54,7 +54,7 @@ def test_a_resumed_campaign_continues_its_record(tmp_path, torn):
         path.write_bytes(data + b"\x06" + b"\x00" * 8 + b"torn chunk")
     else:
         rec.close()
-    rec2 = _recorder(path, target, resume=True, start_time_ns=T_START + 10**12)   # the record's t_start wins
+    rec2 = _recorder(path, target, start_time_ns=T_START + 10**12)   # continued by default; its t_start wins
     _play(rec2, "iteration", 3, n, rng)
     _play(rec2, "iteration", 4, n, rng)
     info = rec2.close()
@@ -82,9 +82,12 @@ def test_a_resumed_campaign_continues_its_record(tmp_path, torn):
     assert [r.iteration for r in reports] == [0, 1, 2, 3, 4]
 
 
-def test_resume_without_a_record_starts_one(tmp_path):
+def test_resume_without_a_record_starts_one_and_false_overwrites(tmp_path):
     rec = _recorder(tmp_path / "campaign.mcap", road_like_target(2.0), resume=True)
+    _play(rec, "initial", 0, 1024, np.random.default_rng(1))
     assert rec.close()["messages"]["/campaign/parameters"] == 1
+    again = _recorder(tmp_path / "campaign.mcap", road_like_target(2.0), resume=False)
+    assert "/campaign/drive" not in again.close()["messages"]
 
 
 def test_resume_of_a_file_that_is_not_a_record_is_one_output_error(tmp_path):

@@ -8,9 +8,11 @@ background thread (:mod:`.worker`). ``close(result)`` ends the record and return
 merge into summary.json. No ROS subscription and no run-directory logic here: the caller wires
 those (see docs/campaign_record.md, "Wiring").
 
-``resume=True`` continues an existing ``path`` (a resumed campaign): a record cut short is
-recovered first (:mod:`.recover`), the file goes on where its data ends, and the timeline,
-playout numbers and drive ids are taken up from its events (:mod:`.resume`).
+An existing record at ``path`` is continued, never overwritten (``resume=None``, the default;
+``True`` the same; ``False`` starts a new file): a record cut short is recovered first
+(:mod:`.recover`), the file goes on where its data ends, and the timeline, playout numbers and
+drive ids are taken up from its events (:mod:`.resume`). A new run directory has no record,
+so this happens when a campaign is resumed in its run directory.
 
 Precision: with ``precision="float32"`` (the default) the target, drives, responses and
 frames are stored at float32 precision (a 24-bit mantissa, 6e-8 relative: the precision of an RPC III
@@ -48,7 +50,7 @@ class CampaignRecorder(Observer):
                  method: Optional[str] = None, tolerance_pct: Optional[float] = None, rig_name: str = "",
                  gap_s: float = 2.0, frame_rate_hz: float = DEFAULT_MAX_RATE_HZ, precision: str = "float32",
                  full_error: bool = False, compression_level: int = 3, max_queued_playouts: int = 2,
-                 fsync: bool = True, start_time_ns: Optional[int] = None, resume: bool = False) -> None:
+                 fsync: bool = True, start_time_ns: Optional[int] = None, resume: Optional[bool] = None) -> None:
         if precision not in PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         from rig_contract.codes import PURPOSE_CODES as codes
@@ -63,7 +65,7 @@ class CampaignRecorder(Observer):
         self.precision = precision
         self.frame_rate_hz = float(frame_rate_hz)
         target = np.asarray(target, dtype=np.float64)
-        before = _continued(path) if resume else None
+        before = _continued(path) if resume is not False else None
         if before is not None and before.t_start_ns is not None:
             start_time_ns = int(before.t_start_ns)
             gap_s = float(before.gap_s if before.gap_s is not None else gap_s)
