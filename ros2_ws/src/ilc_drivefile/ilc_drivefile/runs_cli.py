@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import Any, Optional
 
-from .record.reader import RecordError, Status, iter_messages, json_string, purpose_codes, time_history
+from .record.reader import RecordError, Status, iter_messages, purpose_codes, record_events, time_history
 from .record.topics import MCAP_NAME
 
 EXIT_OK, EXIT_BAD, EXIT_OUTPUT = 0, 2, 4
@@ -43,22 +43,6 @@ class RunsError(Exception):
 
 
 # -- reading the record ----------------------------------------------------------------------
-def record_events(path: Path) -> tuple[list[dict[str, Any]], dict[str, Any], Status]:
-    """The ``/campaign/events`` and ``/campaign/parameters`` of a record, and the read status."""
-    events: list[dict[str, Any]] = []
-    params: dict[str, Any] = {}
-    st = Status()
-    for topic, _, data in iter_messages(path, {"/campaign/events", "/campaign/parameters"}, st):
-        value = json_string(data)
-        if not isinstance(value, dict):
-            continue
-        if topic == "/campaign/parameters":
-            params = value
-        else:
-            events.append(value)
-    return events, params, st
-
-
 def find_drive(path: Path, iteration: int, purpose: str = "accepted"):
     """The last /campaign/drive of an iteration and purpose: (decoded record or None, matches, status)."""
     if purpose not in WANTED:

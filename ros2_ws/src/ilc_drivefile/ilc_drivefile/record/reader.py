@@ -247,6 +247,22 @@ def time_history(data: bytes, samples: bool = True) -> TimeHistoryRecord:
     return TimeHistoryRecord(sec * 10**9 + nsec, rid, rig, kind, purpose, iteration, fs, names, units, arr)
 
 
+def record_events(path: str | os.PathLike) -> tuple[list[dict[str, Any]], dict[str, Any], Status]:
+    """The ``/campaign/events`` and ``/campaign/parameters`` of a record, and the read status."""
+    events: list[dict[str, Any]] = []
+    params: dict[str, Any] = {}
+    st = Status()
+    for topic, _, data in iter_messages(path, {"/campaign/events", "/campaign/parameters"}, st):
+        value = json_string(data)
+        if not isinstance(value, dict):
+            continue
+        if topic == "/campaign/parameters":
+            params = value
+        else:
+            events.append(value)
+    return events, params, st
+
+
 def purpose_codes(status: Status) -> dict[str, int]:
     """``{purpose name: code}`` from the record's own rig_msgs/TimeHistory definition."""
     from rig_contract.codes import constants_from_definition

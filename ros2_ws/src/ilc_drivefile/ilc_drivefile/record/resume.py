@@ -13,7 +13,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from .reader import Status, iter_messages, json_string
+from .reader import record_events
 from .topics import ACCEPTED
 
 
@@ -57,16 +57,7 @@ def _apply(rs: RecordedState, e: dict[str, Any], fs: float, gap: float) -> None:
 def recorded_state(path: str | os.PathLike) -> RecordedState:
     """Read the parameters and events of a (complete or cut short) record."""
     rs = RecordedState()
-    params: dict[str, Any] = {}
-    events = []
-    for topic, _, data in iter_messages(path, {"/campaign/parameters", "/campaign/events"}, Status()):
-        value = json_string(data)
-        if not isinstance(value, dict):
-            continue
-        if topic == "/campaign/parameters":
-            params = value
-        else:
-            events.append(value)
+    events, params, _ = record_events(path)
     fs = float(params.get("sample_rate") or 1.0)
     gap = float(params.get("gap_s") or 2.0)
     rs.t_start_ns = params.get("t_start_ns")
