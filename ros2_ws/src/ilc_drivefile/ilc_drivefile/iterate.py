@@ -22,7 +22,7 @@ from .console import ConsoleObserver
 from .core.atomic import OutputError
 from .core.campaign import CampaignError, CampaignResult, Observer, Observers
 from .core.records import InputError
-from .mcap_log import foxglove_layout
+from .layout import foxglove_layout
 from .node import IlcNode, ReportPublisher
 from .outputs import IterationDrives, ReportRenderer, RunCheckpoint, rpc_options, write_final
 from .parameters import ParameterError

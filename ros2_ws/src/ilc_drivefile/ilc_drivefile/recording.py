@@ -1,6 +1,6 @@
 """Wiring of a run's record for ``iterate``: the MCAP writer, the progress line, their ROS feeds.
 
-The record itself is ROS-graph-free (:mod:`ilc_drivefile.mcap_log`); here it is fed from the
+The record itself is ROS-graph-free (:mod:`ilc_drivefile.record.writer`); here it is fed from the
 node: the rig's status (subscription), every drive as published with the rig's answer (the
 rig client's ``on_result`` hook) and, for the progress line, the streamed force blocks.
 """
@@ -13,7 +13,7 @@ from rig_msgs.msg import ForceBlock, RigStatus
 
 from .core.campaign import CampaignResult, Observer
 from .core.records import TimeHistory
-from .mcap_log import McapCampaignLogger
+from .record.writer import CampaignRecorder
 from .node import IlcNode
 from .progress import ConsoleProgress
 from .ros_rig import RigInfo
@@ -27,11 +27,11 @@ class CampaignRecording:
                  out: TextIO, progress: bool = True) -> None:
         self.node = node
         cfg = node.settings.config
-        self.logger = McapCampaignLogger(
+        self.logger = CampaignRecorder(
             run.file(MCAP), campaign_id=node.campaign_id, channel_names=list(target.channel_names),
             units=list(target.units), drive_channels=list(info.drive_channels), drive_units=list(info.drive_units),
             sample_rate=info.sample_rate, target=target.data, parameters=dict(node.settings.values),
-            method=cfg.method, tolerance_pct=cfg.tolerance_pct)
+            method=cfg.method, tolerance_pct=cfg.tolerance_pct, rig_name=info.name)
         run.outputs.append(MCAP)
         self._previous = node.rig.on_result
         node.rig.on_result = self._on_result
