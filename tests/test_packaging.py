@@ -14,9 +14,10 @@ from conftest import REPO
 SRC = REPO / "ros2_ws" / "src"
 #: Python modules -> their rosdep keys (checked in ros/rosdistro's rosdep/python.yaml:
 #: python3-numpy, python3-scipy, python3-matplotlib, python3-yaml are system keys;
-#: mcap-ros2-support is a pip key whose package depends on mcap)
+#: mcap-ros2-support is a pip key whose package depends on mcap, which depends on zstandard)
 PYTHON_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "matplotlib": "python3-matplotlib",
-               "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support", "yaml": "python3-yaml"}
+               "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support", "zstandard": "mcap-ros2-support",
+               "yaml": "python3-yaml"}
 #: ROS 2 Jazzy packages we use (all in ros/rosdistro jazzy/distribution.yaml) and our own
 ROS_PACKAGES = {"rclpy", "rcl_interfaces", "builtin_interfaces", "std_msgs", "std_srvs", "diagnostic_msgs",
                 "ament_index_python", "rosidl_default_runtime", "rig_msgs", "rig_contract", "rig_sim",

@@ -29,6 +29,15 @@ class Rig:
             cmd = ["ip", "netns", "exec", netns, *cmd]
         self.proc = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True)
+        self._reader.start()
+
+    def wait_ready(self, timeout: float = 60) -> None:
+        deadline = time.monotonic() + timeout
+        while not any("ready" in ln for ln in self.lines) and time.monotonic() < deadline:
+            assert self.proc.poll() is None, "".join(self.lines)
+            time.sleep(0.05)
 
     def stop(self) -> str:
         if self.proc.poll() is None:
@@ -38,7 +47,8 @@ class Rig:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        return self.proc.stdout.read() if self.proc.stdout else ""
+        self._reader.join(timeout=5)
+        return "".join(self.lines)
 
 
 def iterate(domain: int, tmp: Path, *params: str, netns: str = "", timeout: float = 240) -> subprocess.CompletedProcess:
@@ -59,6 +69,8 @@ def test_two_rigs_and_no_choice_exit_3_naming_both_and_a_choice_plays_only_that_
     domain = next_domain_id()
     rigs = [Rig(domain, "rig:=suspension", ns="/rig_a"), Rig(domain, "rig:=linear", ns="/rig_b")]
     try:
+        for r in rigs:
+            r.wait_ready()
         out = iterate(domain, tmp_path / "none")
         assert out.returncode == 3, out.stdout + out.stderr
         (line,) = error_lines(out)

@@ -138,6 +138,7 @@ class InProcessRig:
         self.sample_rate, self.drive_channels, self.drive_limits = m.sample_rate, m.drive_channels, m.drive_limits
         self.name, self.last_drive_id, self.on_result = "inprocess", "", None
         self.calls, self.nan_at = 0, nan_at
+        self.status = None
 
     def wait_for_rig(self, timeout_s):
         return self.info

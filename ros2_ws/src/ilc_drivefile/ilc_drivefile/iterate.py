@@ -73,7 +73,8 @@ def open_run(p: Prepared) -> RunDirectory:
     if p.resume_dir is not None:
         return RunDirectory.reopen(p.resume_dir)
     run = RunDirectory.create(p.settings.output_dir)
-    run.write_json(LAYOUT, foxglove_layout(list(p.target.channel_names), list(p.info.drive_channels)))
+    run.write_json(LAYOUT, foxglove_layout(list(p.target.channel_names), list(p.info.drive_channels),
+                                          p.settings.config.tolerance_pct))
     return run
 
 
@@ -108,7 +109,10 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
     except BaseException:
         recording.close(None)
         raise
-    return finish(run, recording, report, result, p, out, err, stop)
+    code = finish(run, recording, report, result, p, out, err, stop)
+    for text in run.clip_reports.values():
+        node.get_logger().warning(text)
+    return code
 
 
 class LimitReporter(Observer):

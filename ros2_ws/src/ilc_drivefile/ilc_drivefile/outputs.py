@@ -33,7 +33,8 @@ def drive_history(data: np.ndarray, info: RigInfo, source: str) -> TimeHistory:
 def rpc_options(settings: IterateSettings, info: RigInfo) -> dict[str, Any]:
     """RPC III writer options of ``drive_format``: float, or short integers scaled to the drive limits."""
     if settings.drive_format == "short":
-        return {"data_type": "SHORT_INTEGER"}
+        limits = info.drive_limits if info.drive_limits.size == len(info.drive_channels) else None
+        return {"data_type": "SHORT_INTEGER", "full_scale": limits}
     return {"data_type": "FLOATING_POINT"}
 
 
@@ -174,6 +175,8 @@ def write_final(run: RunDirectory, result: CampaignResult, target: TimeHistory, 
     if result.final_drive is not None:
         run.write_drive("drive_final", drive_history(result.final_drive, info, "drive_final"),
                         **rpc_options(settings, info))
+    if run.clip_reports:
+        fields["drive_clipping"] = dict(run.clip_reports)
     fields["mcap"] = close_record(result)
     stopped = result.failure is not None and result.failure.kind == "stopped"
     fields.update(report.final(result, quick=stopped) if report is not None

@@ -42,11 +42,16 @@ class Prepared:
     target_sha256: str = ""
 
 
+#: the longest target accepted, as float64 bytes: a campaign holds a few records of its length
+#: (target, drive, response, their spectra) besides the impedance, so 2 GiB of memory allows this
+MAX_TARGET_BYTES = 256 * 2**20
+
+
 def load_target(settings: IterateSettings) -> TimeHistory:
     """The target file of the settings (RPC III or CSV), or the embedded default when empty."""
     if not settings.target_file:
         return default_target()
-    return read_time_history(settings.target_file, settings.sample_rate or None)
+    return read_time_history(settings.target_file, settings.sample_rate or None, max_bytes=MAX_TARGET_BYTES)
 
 
 def target_digest(target: TimeHistory) -> str:

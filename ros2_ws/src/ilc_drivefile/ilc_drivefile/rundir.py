@@ -49,6 +49,7 @@ class RunDirectory:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self.outputs: list[str] = []
+        self.clip_reports: dict[str, str] = {}   # drive file -> what its SHORT_INTEGER storage clipped
 
     @classmethod
     def create(cls, output_dir: str | os.PathLike[str]) -> "RunDirectory":
@@ -116,12 +117,15 @@ class RunDirectory:
                     **rpc_options: Any) -> list[str]:
         """The drive as RPC III (``.drv``, TIME_TYPE DRIVE) and CSV; returns the names written.
 
-        ``rpc_options`` go to the RPC III writer (e.g. ``data_type="SHORT_INTEGER"``).
+        ``rpc_options`` go to the RPC III writer (e.g. ``data_type="SHORT_INTEGER"``,
+        ``full_scale``); what a SHORT_INTEGER file had to clip is kept in ``clip_reports``.
         """
         names = []
         for suffix in suffixes:
             name = f"{stem}{suffix}"
-            write_time_history(self.file(name), drive, **(rpc_options if suffix != ".csv" else {}))
+            report = write_time_history(self.file(name), drive, **(rpc_options if suffix != ".csv" else {}))
+            if report is not None and report.over:
+                self.clip_reports[name] = report.summary()
             self._written(name)
             names.append(name)
         return names

@@ -2,6 +2,7 @@
 
 * :mod:`.qos`: topic and service names and the QoS profile of each, defined once;
 * :mod:`.codes`: the message constants (purposes, kinds, results, states) by name;
+* :mod:`.definitions`: the same read from ``.msg`` text (no ROS import), for record readers;
 * :mod:`.convert`: samples x channels numpy arrays <-> ``rig_msgs`` messages;
 * :mod:`.reports`: the ``rig_msgs/IterationReport`` builder.
 

@@ -2,11 +2,10 @@
 
 ``PURPOSE_CODES["iteration"] == TimeHistory.PURPOSE_ITERATION`` and so on: the numbers live in
 ``rig_msgs/msg/*.msg`` only; everything else looks them up here (or, for a record read
-without the messages, in the record's own schema text with :func:`constants_from_definition`).
+without the messages, in the record's own schema text with
+:func:`rig_contract.definitions.constants_from_definition`).
 """
 from __future__ import annotations
-
-import re
 
 from rig_msgs.msg import PlayoutResult, RigStatus, TimeHistory
 
@@ -32,18 +31,3 @@ RESULT_NAMES: dict[int, str] = {v: k for k, v in RESULT_CODES.items()}
 #: state name -> RigStatus.STATE_* ("idle", "playing", "tripped", "fault")
 STATE_CODES: dict[str, int] = _by_prefix(RigStatus, "STATE_")
 STATE_NAMES: dict[int, str] = {v: k for k, v in STATE_CODES.items()}
-
-_CONSTANT = re.compile(r"^\s*[a-z0-9_]+\s+([A-Z][A-Z0-9_]*)\s*=\s*(-?\d+)\s*(?:#.*)?$", re.MULTILINE)
-
-
-def constants_from_definition(text: str, prefix: str) -> dict[str, int]:
-    """``{name.lower(): value}`` of the constants ``PREFIX_NAME = value`` in a ``.msg`` text.
-
-    For readers of a record (whose ``ros2msg`` schemas carry the definitions) that run
-    without the message packages; with them, use the dictionaries of this module.
-    """
-    out = {}
-    for name, value in _CONSTANT.findall(text):
-        if name.startswith(prefix):
-            out[name[len(prefix):].lower()] = int(value)
-    return out

@@ -265,7 +265,7 @@ def record_events(path: str | os.PathLike) -> tuple[list[dict[str, Any]], dict[s
 
 def purpose_codes(status: Status) -> dict[str, int]:
     """``{purpose name: code}`` from the record's own rig_msgs/TimeHistory definition."""
-    from rig_contract.codes import constants_from_definition
+    from rig_contract.definitions import constants_from_definition
     for name, _enc, data in status.schemas.values():
         if name in ("rig_msgs/msg/TimeHistory", "rig_msgs/TimeHistory"):
             return constants_from_definition(data.decode("utf-8").split("\n" + "=" * 80)[0], "PURPOSE_")
