@@ -1,4 +1,7 @@
-"""Tests of the physically based emulated rig (rig_sim.core.suspension), all fast (seconds)."""
+"""Tests of the physically based emulated rig (rig_sim.core.suspension), all fast (seconds).
+
+The kernel itself (the twin against the C code, block-wise simulation, the layout) is tested in
+test_rig_kernel.py."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,8 +9,8 @@ import pytest
 from scipy import signal
 
 from rig_sim.core.base import InterlockTrip, RigModel
-from rig_sim.core import suspension as susp
-from rig_sim.core.suspension import SuspensionParams, SuspensionRig, make_rig
+from rig_sim.core.registry import make_rig
+from rig_sim.core.suspension import SuspensionParams, SuspensionRig
 
 FS = 256.0
 
@@ -68,7 +71,7 @@ def test_stable_for_random_drives_up_to_the_limits(rig):
         d = band_limited(n, rng, f_hi=(5.0, 15.0, 30.0, 50.0)[trial])
         d *= limits / np.max(np.abs(d), axis=0)        # peaks exactly at the drive limits
         d = np.clip(d, -limits, limits)
-        y = rig._simulate(d)                            # response limits bypassed on purpose
+        y = rig.start_playout(d, response_limits=False).run()   # response limits bypassed on purpose
         assert y.shape == (n, 3)
         assert np.all(np.isfinite(y))
         assert np.max(np.abs(y)) < bound
@@ -153,19 +156,6 @@ def test_stroke_interlock():
     assert "stroke" in exc.value.reason
 
 
-@pytest.mark.parametrize("top_mount_rate", [1.0e6, 0.0])
-def test_pure_python_kernel_matches_c_kernel(top_mount_rate):
-    if susp._load_kernel() is None:
-        pytest.skip("no C compiler: only the Python kernel exists")
-    rig = SuspensionRig(noise_pct=0.0, params={"top_mount_rate": top_mount_rate})
-    d = band_limited(40, np.random.default_rng(2), f_hi=40.0) * np.array([3000.0, 3000.0, 20.0])
-    out_c, st_c, _ = rig.simulate_controller_rate(d, backend="c")
-    out_p, st_p, _ = rig.simulate_controller_rate(d, backend="python")
-    assert np.allclose(out_c, out_p, rtol=1e-9, atol=1e-6)
-    assert np.allclose(st_c, st_p, rtol=1e-9, atol=1e-9)
-    assert st_c[15] != 0.0 or top_mount_rate == 0.0      # the strut force state is in use
-
-
 def test_top_mount_lags_the_damper_force():
     """The strut force passes the top mount (Maxwell element): at a high frequency the vertical
     small-signal force lags more than with a rigid top mount, at a low frequency it is the same."""
@@ -206,13 +196,37 @@ def test_nonlinearity_is_real():
     assert abs(up.max() + down.min()) > 0.05 * up.max()    # not an odd function of the drive
 
 
-def test_speed_faster_than_100x_real_time():
-    import time
-    rig = SuspensionRig()
-    if susp._load_kernel() is None:
-        pytest.skip("pure-Python kernel")
-    d = band_limited(int(21 * FS), np.random.default_rng(9)) * np.array([1000.0, 1000.0, 10.0])
-    rig.play(d[:64])
-    t0 = time.perf_counter()
-    rig._simulate(d)
-    assert time.perf_counter() - t0 < 0.21 * 2   # 2x margin for a loaded test machine
+def test_default_rig_response_is_pinned():
+    """The default rig (seed 0) answers the default target as a drive (Z = Fz / 60 N/mm) with
+    the figures recorded before the package was restructured: the project's convergence
+    figures (QNILC 5 iterations, classical 0.5 nine) rest on these responses."""
+    from ilc_drivefile.core.targets import default_target
+    t = default_target().data
+    drive = np.column_stack([t[:, 0], t[:, 1], t[:, 2] / 60.0])
+    y = make_rig("suspension", seed=0).play(drive)
+    np.testing.assert_allclose(np.sqrt((y ** 2).mean(axis=0)),
+                               [957.9818268073627, 942.483361338823, 2162.1432307890714], rtol=1e-9)
+    np.testing.assert_allclose(y[[100, 2000, 5000]],
+                               [[-9.380685305210534, 109.27719433180626, -3.8221381824197076],
+                                [-12.21064784825608, -16.854331253949702, 122.4513884443645],
+                                [-273.748224264566, 324.7517075593013, 611.9291637908569]], rtol=1e-9)
+
+
+def test_stroke_trip_comes_before_a_later_response_trip():
+    """Interlocks trip on whichever limit is reached first in time (a real controller does)."""
+    p = SuspensionParams(stroke=(0.075, 0.075, 0.02))
+    t = np.arange(int(2 * FS)) / FS
+    d = np.zeros((t.size, 3))
+    d[:, 2] = 30.0 * np.clip(t, 0, 1)                  # through the 20 mm stroke at ~0.67 s
+    stroke_only = SuspensionRig(noise_pct=0.0, params=p)
+    with pytest.raises(InterlockTrip) as first:
+        stroke_only.play(d)
+    k = first.value.samples_played
+    assert first.value.channel == "Z_cmd" and 0 < k < t.size
+    assert first.value.partial_response.shape == (k, 3)
+    # a response limit that the same drive reaches earlier trips first, on the response channel
+    fz = np.abs(first.value.partial_response[:, 2])
+    early = SuspensionRig(noise_pct=0.0, params=p, response_limits=(20e3, 20e3, 0.5 * fz.max()))
+    with pytest.raises(InterlockTrip) as second:
+        early.play(d)
+    assert second.value.channel == "Fz_vert" and second.value.samples_played < k

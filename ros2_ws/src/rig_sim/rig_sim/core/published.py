@@ -1,4 +1,7 @@
-"""Linear discrete-time rig models, among them the paper's published 3x3 model (eqs 30-38).
+"""The linear rig presets: a matrix of discrete transfer functions (``linear``, ``published``).
+
+``published`` is the paper's 3x3 model (eqs 30-38); ``linear`` a benign, well-conditioned
+closed-loop plant for tests and as a reference.
 
 The published model, taken as printed, has defects (see docs and ../shared/DESIGN.md):
 G31, G22 and G32 have poles outside the unit circle (|p| = 1.275, 1.597, 1.376), so a
@@ -10,12 +13,12 @@ so the matrix is ill-conditioned below a few Hz.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
-from scipy.signal import lfilter
+from scipy.signal import cont2discrete, lfilter
 
-from .base import ChannelSpec, RigModel
+from .base import BlockTrip, ChannelSpec, Playout, RigModel
 
 # (numerator, denominator) in descending powers of z; row = response, column = drive.
 PUBLISHED_TF: dict[tuple[int, int], tuple[list[float], list[float]]] = {
@@ -71,26 +74,61 @@ class LinearRig(RigModel):
         self.sample_rate = float(sample_rate)
         self.drives = drives
         self.responses = responses
-        self._filters = {key: _as_lfilter(*val) for key, val in tf.items()}
+        self.filters = {key: _as_lfilter(*val) for key, val in tf.items()}
         self.noise_rms = np.broadcast_to(np.asarray(noise_rms, dtype=np.float64), (len(responses),))
         self.seed = seed
         self._rng = np.random.default_rng(seed)
 
-    def _simulate(self, drive: np.ndarray) -> np.ndarray:
-        y = np.zeros((drive.shape[0], len(self.responses)))
-        for (m, a), (b, den) in self._filters.items():
-            y[:, m] += lfilter(b, den, drive[:, a])
+    def start_playout(self, drive: np.ndarray, *, response_limits: bool = True) -> "LinearPlayout":
+        """Start a playout from rest (see :meth:`RigModel.start_playout`)."""
+        return LinearPlayout(self, drive, response_limits=response_limits)
+
+    def noise(self, shape: tuple[int, int]) -> np.ndarray:
+        """The next block of transducer noise from the rig's generator (zeros without noise)."""
         if np.any(self.noise_rms > 0):
-            y += self._rng.standard_normal(y.shape) * self.noise_rms[None, :]
-        return y
+            return self._rng.standard_normal(shape) * self.noise_rms[None, :]
+        return np.zeros(shape)
 
     def frequency_response(self, freqs: np.ndarray) -> np.ndarray:
-        """True FRF matrix (F, M, N) of the linear model at ``freqs`` (Hz)."""
+        """The true FRF matrix of the linear model.
+
+        Parameters
+        ----------
+        freqs : ndarray
+            Frequencies, Hz.
+
+        Returns
+        -------
+        ndarray
+            len(freqs) x responses x drives, complex.
+        """
         zinv = np.exp(-2j * np.pi * np.asarray(freqs) / self.sample_rate)
         g = np.zeros((len(freqs), len(self.responses), len(self.drives)), dtype=np.complex128)
-        for (m, a), (b, den) in self._filters.items():
+        for (m, a), (b, den) in self.filters.items():
             g[:, m, a] = np.polyval(b[::-1], zinv) / np.polyval(den[::-1], zinv)
         return g
+
+
+class LinearPlayout(Playout):
+    """A playout on a :class:`LinearRig`: every transfer function's filter state carried."""
+
+    model: LinearRig
+
+    def __init__(self, rig: LinearRig, drive: np.ndarray, *, response_limits: bool = True) -> None:
+        super().__init__(rig, drive, response_limits=response_limits)
+        self.filter_state = {key: np.zeros(max(b.size, a.size) - 1) for key, (b, a) in rig.filters.items()}
+
+    def _simulate_block(self, start: int, stop: int) -> tuple[np.ndarray, Optional[BlockTrip]]:
+        """Sum of the filtered drive channels over the block, plus noise."""
+        rig = self.model
+        x = self.drive[start:stop]
+        y = np.zeros((stop - start, len(rig.responses)))
+        for (m, a), (b, den) in rig.filters.items():
+            out, self.filter_state[(m, a)] = lfilter(b, den, x[:, a], zi=self.filter_state[(m, a)])
+            y[:, m] += out
+        if np.any(rig.noise_rms > 0):
+            y += rig.noise(y.shape)
+        return y, None
 
 
 def published_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.05, seed: int = 0) -> LinearRig:
@@ -124,7 +162,6 @@ def _three_axis_rig(name: str, tf, drive_limits, response_limits, sample_rate: f
 
 def _second_order(gain: float, f_n: float, zeta: float, fs: float, f_zero: float | None = None):
     """Discrete (bilinear, prewarped at f_n) gain * wn^2 (1 + s/wz) / (s^2 + 2 zeta wn s + wn^2)."""
-    from scipy.signal import cont2discrete
     wn = 2 * np.pi * f_n
     num = [gain * wn ** 2] if f_zero is None else [gain * wn ** 2 / (2 * np.pi * f_zero), gain * wn ** 2]
     den = [1.0, 2 * zeta * wn, wn ** 2]

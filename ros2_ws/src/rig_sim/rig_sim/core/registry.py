@@ -1,30 +1,65 @@
-"""Named rig presets, so the node's ``rig`` parameter can pick one."""
+"""The one registry of rig models: a name (the node's ``rig`` parameter) -> a model.
+
+``suspension`` (the physically based default, alias ``mcpherson``), ``linear`` (a benign
+linear 3x3 plant) and ``published`` (the paper's eqs 30-38, stabilised).
+"""
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 from .base import RigModel
 from .published import benign_linear_rig, published_rig
+from .suspension import SuspensionRig
 
-_FACTORIES: dict[str, Callable[..., RigModel]] = {"linear": benign_linear_rig, "published": published_rig}
-try:  # the physically based rig (issue 3) is the default once present
-    from .suspension import SuspensionRig  # noqa: F401
+__all__ = ["RIG_NAMES", "DEFAULT_RIG", "RIG_ALIASES", "make_rig", "canonical_rig_name"]
 
-    def _suspension(**kw) -> RigModel:
-        return SuspensionRig(**kw)
+_FACTORIES: dict[str, Callable[..., RigModel]] = {
+    "suspension": SuspensionRig,
+    "linear": benign_linear_rig,
+    "published": published_rig,
+}
 
-    _FACTORIES = {"suspension": _suspension, **_FACTORIES}
-except ImportError:  # pragma: no cover - only before the model exists
-    pass
-
+#: the rig names, the default first
 RIG_NAMES: tuple[str, ...] = tuple(_FACTORIES)
+#: the default rig
 DEFAULT_RIG: str = RIG_NAMES[0]
+#: other accepted spellings -> the rig's name
+RIG_ALIASES: dict[str, str] = {"mcpherson": "suspension", "default": DEFAULT_RIG}
 
 
-def make_rig(name: str, **kwargs) -> RigModel:
-    """Build the rig preset ``name`` with model keyword arguments (noise_pct, seed, ...)."""
-    try:
-        factory = _FACTORIES[name]
-    except KeyError:
-        raise ValueError(f"unknown rig {name!r}; choose one of {', '.join(RIG_NAMES)}") from None
-    return factory(**kwargs)
+def canonical_rig_name(name: str) -> str:
+    """The registry name of a rig name or alias (case and surrounding blanks ignored).
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`RIG_NAMES` or :data:`RIG_ALIASES`.
+
+    Returns
+    -------
+    str
+        The name in :data:`RIG_NAMES`; ValueError (one line) for an unknown name.
+    """
+    key = str(name).strip().lower()
+    key = RIG_ALIASES.get(key, key)
+    if key not in _FACTORIES:
+        raise ValueError(f"unknown rig {name!r}; choose one of {', '.join(RIG_NAMES)}")
+    return key
+
+
+def make_rig(name: str = DEFAULT_RIG, **kwargs: Any) -> RigModel:
+    """Build a rig model by name.
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`RIG_NAMES` (or an alias).
+    **kwargs
+        Model keyword arguments (``noise_pct``, ``seed``, ...).
+
+    Returns
+    -------
+    RigModel
+        The model; ValueError for an unknown name.
+    """
+    return _FACTORIES[canonical_rig_name(name)](**kwargs)
