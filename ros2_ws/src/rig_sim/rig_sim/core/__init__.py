@@ -1,5 +1,7 @@
-"""ROS-free rig models: every model plays a drive (samples x drive channels, engineering
-units) and returns the response (samples x response channels).
+"""The ROS-free rig models: interface, suspension rig and its kernel, linear presets, registry.
+
+Every model plays a drive (samples x drive channels, engineering units) and returns the
+response (samples x response channels).
 
 * :mod:`.base`: the model interface, block-wise playouts, the interlock trip;
 * :mod:`.params`: the suspension rig's physical parameters and the kernel's parameter vector;

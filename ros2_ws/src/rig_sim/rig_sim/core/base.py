@@ -202,7 +202,13 @@ class Playout:
         return self.played >= self.length
 
     def response(self) -> np.ndarray:
-        """The response so far, played x response channels."""
+        """The response so far.
+
+        Returns
+        -------
+        ndarray
+            played x response channels.
+        """
         if not self._blocks:
             return np.zeros((0, len(self.model.responses)))
         if len(self._blocks) > 1:

@@ -89,7 +89,18 @@ class SuspensionParams:
     #                               0-50 Hz data band before sampling at 256 Hz
 
     def replace(self, **kw: Any) -> "SuspensionParams":
-        """A copy with the given fields replaced."""
+        """A copy with some fields replaced.
+
+        Parameters
+        ----------
+        **kw
+            Field values.
+
+        Returns
+        -------
+        SuspensionParams
+            The copy.
+        """
         return dataclasses.replace(self, **kw)
 
 

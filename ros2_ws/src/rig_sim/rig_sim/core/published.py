@@ -13,12 +13,16 @@ so the matrix is ill-conditioned below a few Hz.
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.signal import cont2discrete, lfilter
 
 from .base import BlockTrip, ChannelSpec, Playout, RigModel
+
+#: (response, drive) -> (numerator, denominator) in descending powers of z
+TransferMatrix = Mapping[tuple[int, int], tuple[ArrayLike, ArrayLike]]
 
 # (numerator, denominator) in descending powers of z; row = response, column = drive.
 PUBLISHED_TF: dict[tuple[int, int], tuple[list[float], list[float]]] = {
@@ -34,19 +38,30 @@ PUBLISHED_TF: dict[tuple[int, int], tuple[list[float], list[float]]] = {
 }
 
 
-def _as_lfilter(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+def _as_lfilter(num: ArrayLike, den: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Descending powers of z (num of lower degree) -> coefficients in z^-1 for lfilter."""
-    num = np.asarray(num, dtype=np.float64)
-    den = np.asarray(den, dtype=np.float64)
-    b = np.concatenate([np.zeros(den.size - num.size), num])
-    return b, den
+    n = np.asarray(num, dtype=np.float64)
+    a = np.asarray(den, dtype=np.float64)
+    return np.concatenate([np.zeros(a.size - n.size), n]), a
 
 
 def stabilise(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, np.ndarray, list[float]]:
     """Reflect poles outside the unit circle, p -> 1/conj(p), keeping |H(e^jw)|.
 
     For a pole p, |e^jw - p| = |p| |e^jw - 1/conj(p)|, so the element is multiplied by
-    |p| per reflected pole. Returns the new (num, den) and the moduli reflected.
+    |p| per reflected pole.
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        The transfer function in descending powers of z.
+
+    Returns
+    -------
+    num, den : ndarray
+        The stabilised transfer function.
+    reflected : list of float
+        The moduli of the poles reflected.
     """
     b = np.asarray(num, dtype=np.float64)
     poles = np.roots(np.asarray(den, dtype=np.float64))
@@ -64,11 +79,25 @@ def stabilise(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, n
 
 
 class LinearRig(RigModel):
-    """A rig that is a matrix of discrete transfer functions, with optional transducer noise."""
+    """A rig that is a matrix of discrete transfer functions, with optional transducer noise.
+
+    Parameters
+    ----------
+    tf : dict
+        (response, drive) -> (numerator, denominator) in descending powers of z.
+    drives, responses : list of ChannelSpec
+        The channels.
+    sample_rate : float
+        Hz.
+    noise_rms : float or sequence of float
+        Noise RMS per response channel.
+    seed : int
+        Seed of the noise.
+    """
 
     name = "linear"
 
-    def __init__(self, tf: dict[tuple[int, int], tuple[Sequence[float], Sequence[float]]], *,
+    def __init__(self, tf: TransferMatrix, *,
                  drives: list[ChannelSpec], responses: list[ChannelSpec], sample_rate: float = 256.0,
                  noise_rms: Sequence[float] | float = 0.0, seed: int = 0) -> None:
         self.sample_rate = float(sample_rate)
@@ -80,11 +109,35 @@ class LinearRig(RigModel):
         self._rng = np.random.default_rng(seed)
 
     def start_playout(self, drive: np.ndarray, *, response_limits: bool = True) -> "LinearPlayout":
-        """Start a playout from rest (see :meth:`RigModel.start_playout`)."""
+        """Start a playout from rest (see :meth:`RigModel.start_playout`).
+
+        Parameters
+        ----------
+        drive : ndarray
+            samples x drive channels.
+        response_limits : bool
+            False: do not trip on response limits.
+
+        Returns
+        -------
+        LinearPlayout
+            At sample 0.
+        """
         return LinearPlayout(self, drive, response_limits=response_limits)
 
     def noise(self, shape: tuple[int, int]) -> np.ndarray:
-        """The next block of transducer noise from the rig's generator (zeros without noise)."""
+        """The next block of transducer noise from the rig's generator.
+
+        Parameters
+        ----------
+        shape : tuple of int
+            samples x response channels.
+
+        Returns
+        -------
+        ndarray
+            Noise (zeros without noise).
+        """
         if np.any(self.noise_rms > 0):
             return self._rng.standard_normal(shape) * self.noise_rms[None, :]
         return np.zeros(shape)
@@ -134,9 +187,20 @@ class LinearPlayout(Playout):
 def published_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.05, seed: int = 0) -> LinearRig:
     """The paper's 3x3 model (eqs 30-38) with its unstable poles reflected (see module doc).
 
-    Drives: longitudinal force, lateral force (N), vertical displacement (mm); responses:
-    the three spindle forces (N). ``noise_pct`` is the transducer noise RMS in percent of
-    a 5 kN nominal full scale.
+    Parameters
+    ----------
+    sample_rate : float
+        Hz (not stated in the paper; 256 Hz places its resonances near 15-21 Hz).
+    noise_pct : float
+        Transducer noise RMS in percent of a 5 kN nominal full scale.
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    LinearRig
+        Drives: longitudinal force, lateral force (N), vertical displacement (mm); responses:
+        the three spindle forces (N).
     """
     tf = {}
     for key, (num, den) in PUBLISHED_TF.items():
@@ -148,8 +212,9 @@ def published_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.05, seed: 
     return _three_axis_rig("published", tf, (2.0e5, 2.0e5, 1.0), (1.0e6, 1.0e6, 1.0e6), sample_rate, noise_pct, seed)
 
 
-def _three_axis_rig(name: str, tf, drive_limits, response_limits, sample_rate: float, noise_pct: float,
-                    seed: int) -> LinearRig:
+def _three_axis_rig(name: str, tf: TransferMatrix,
+                    drive_limits: Sequence[float], response_limits: Sequence[float], sample_rate: float,
+                    noise_pct: float, seed: int) -> LinearRig:
     """A LinearRig with the suite's channels: drives Fx, Fy (N), Z (mm); spindle forces (N)."""
     drives = [ChannelSpec(n, u, lim) for (n, u), lim in
               zip((("drive_Fx", "N"), ("drive_Fy", "N"), ("drive_Z", "mm")), drive_limits)]
@@ -160,7 +225,8 @@ def _three_axis_rig(name: str, tf, drive_limits, response_limits, sample_rate: f
     return rig
 
 
-def _second_order(gain: float, f_n: float, zeta: float, fs: float, f_zero: float | None = None):
+def _second_order(gain: float, f_n: float, zeta: float, fs: float,
+                  f_zero: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
     """Discrete (bilinear, prewarped at f_n) gain * wn^2 (1 + s/wz) / (s^2 + 2 zeta wn s + wn^2)."""
     wn = 2 * np.pi * f_n
     num = [gain * wn ** 2] if f_zero is None else [gain * wn ** 2 / (2 * np.pi * f_zero), gain * wn ** 2]
@@ -176,6 +242,20 @@ def benign_linear_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.02, se
     closed-loop bandwidth; the displacement loop drives the vertical spindle force through
     a 60 N/mm suspension rate with a 12 Hz wheel-hop resonance; couplings are 5-20 % with
     their own dynamics. Not a physical model: a linear plant on which every method looks good.
+
+    Parameters
+    ----------
+    sample_rate : float
+        Hz.
+    noise_pct : float
+        Transducer noise RMS in percent of a 5 kN nominal full scale.
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    LinearRig
+        Drives ``drive_Fx``, ``drive_Fy`` (N), ``drive_Z`` (mm); responses the spindle forces (N).
     """
     fs = sample_rate
     tf = {

@@ -1,5 +1,7 @@
-"""The physically based suspension rig model: one corner of a spindle-coupled road simulator
-(MTS 329 class) with a McPherson front suspension mounted on a fixture.
+"""The physically based suspension rig model: a McPherson corner on an MTS 329-class rig.
+
+One corner of a spindle-coupled road simulator with a McPherson front suspension mounted on a
+fixture.
 
 Three servo-hydraulic actuators push the spindle adapter through swivel links:
 
@@ -198,7 +200,18 @@ class SuspensionRig(RigModel):
         return cmd
 
     def noise(self, n: int) -> np.ndarray:
-        """The next ``n`` samples of transducer noise (n x 3, N) from the rig's generator."""
+        """The next samples of transducer noise from the rig's generator.
+
+        Parameters
+        ----------
+        n : int
+            Samples.
+
+        Returns
+        -------
+        ndarray
+            n x 3, N (zeros when ``noise_pct`` is 0).
+        """
         if self.noise_pct == 0:
             return np.zeros((n, 3))
         sigma = self.noise_pct / 100.0 * self.transducer_full_scale
@@ -206,7 +219,20 @@ class SuspensionRig(RigModel):
 
     # ---------------------------------------------------------------- simulation
     def start_playout(self, drive: np.ndarray, *, response_limits: bool = True) -> "SuspensionPlayout":
-        """Start a playout at the static equilibrium (see :meth:`RigModel.start_playout`)."""
+        """Start a playout at the static equilibrium (see :meth:`RigModel.start_playout`).
+
+        Parameters
+        ----------
+        drive : ndarray
+            samples x drive channels.
+        response_limits : bool
+            False: do not trip on response limits.
+
+        Returns
+        -------
+        SuspensionPlayout
+            At sample 0.
+        """
         return SuspensionPlayout(self, drive, response_limits=response_limits)
 
     def simulate_controller_rate(self, drive: np.ndarray, state: Optional[np.ndarray] = None,
@@ -251,15 +277,43 @@ class SuspensionRig(RigModel):
         return self._lin
 
     def linear_response(self, drive: np.ndarray) -> np.ndarray:
-        """Response of the linearised model (see :func:`rig_sim.core.linearise.linear_response`)."""
+        """Response of the linearised model (no noise, no limits).
+
+        Parameters
+        ----------
+        drive : ndarray
+            samples x 3 (N, N, mm).
+
+        Returns
+        -------
+        ndarray
+            samples x 3 spindle forces (N); see :func:`rig_sim.core.linearise.linear_response`.
+        """
         return _lin.linear_response(self, drive)
 
     def small_signal_frf(self, freqs: np.ndarray) -> np.ndarray:
-        """Small-signal FRF (see :func:`rig_sim.core.linearise.small_signal_frf`), N/N and N/mm."""
+        """Small-signal FRF from the drive file to the sampled response.
+
+        Parameters
+        ----------
+        freqs : ndarray
+            Frequencies, Hz.
+
+        Returns
+        -------
+        ndarray
+            len(freqs) x 3 x 3, N/N and N/mm; see :func:`rig_sim.core.linearise.small_signal_frf`.
+        """
         return _lin.small_signal_frf(self, freqs)
 
     def describe(self) -> dict[str, Any]:
-        """Parameters and settings as a plain dict (for logs and reports)."""
+        """Parameters and settings as a plain dict (for logs and reports).
+
+        Returns
+        -------
+        dict
+            The :class:`SuspensionParams` fields, noise, seed, rates and the kernel backend.
+        """
         d = dataclasses.asdict(self.params)
         d.update(noise_pct=self.noise_pct, seed=self.seed, sample_rate=self.sample_rate,
                  controller_rate=self.controller_rate, kernel=self.backend)
