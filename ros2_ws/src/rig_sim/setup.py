@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "rig_sim = rig_sim.node:main",
+            "rig_sim = rig_sim.cli:main",
         ],
     },
 )

@@ -1,303 +1,292 @@
-"""ROS 2 node emulating a rig controller: plays drive files, streams and returns spindle forces.
+"""The ROS 2 node ``rig_sim``: a thin shell that puts a playout controller on the rig topics.
 
-Topics (all names relative, so a namespace or remapping moves them together):
-  rig/drive          (sub) rig_msgs/TimeHistory   drive files to play
+Topics and services (names relative, so ``--ros-args -r __ns:=/rig_a`` moves them together;
+QoS from :mod:`rig_contract.qos`):
+
+  rig/drive          (sub) rig_msgs/TimeHistory   drives to play (addressed by rig_name)
   rig/playout_result (pub) rig_msgs/PlayoutResult  complete response, or why there is none
   rig/force_stream   (pub) rig_msgs/ForceBlock     response blocks while playing
-  rig/status         (pub) rig_msgs/RigStatus      state, channels, limits (transient local)
-  /diagnostics       (pub) diagnostic_msgs/DiagnosticArray
-Service:
-  rig/reset          std_srvs/Trigger              clear an interlock trip
+  rig/status         (pub) rig_msgs/RigStatus      state, channels, limits (latched; every
+                                                   status_period_s and on every change)
+  /diagnostics       (pub) diagnostic_msgs/DiagnosticArray (KeyValue "kernel": the backend)
+  rig/reset          (srv) std_srvs/Trigger        clear an interlock trip (or a fault)
+  rig/abort          (srv) std_srvs/Trigger        abort the playout in flight (ramp to zero)
+
+The logic (state machine, validation, retry cache, interlocks, abort, pacing) is in
+:mod:`rig_sim.playout`; messages <-> arrays go through :mod:`rig_contract.convert`.
 """
 from __future__ import annotations
 
-import array
-import queue
+import sys
 import threading
-import time
-from typing import Optional
+from typing import Any, Optional, Sequence
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rig_msgs.msg import Channel, ForceBlock, PlayoutResult, RigStatus, TimeHistory
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
+from rig_contract import qos
+from rig_contract.codes import PURPOSE_NAMES, RESULT_CODES, STATE_CODES
+from rig_contract.convert import channels_msg, samples_array, time_history_msg
+from rig_msgs.msg import ForceBlock, PlayoutResult, RigStatus, TimeHistory
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from .core.base import InterlockTrip, RigModel
-from .core.registry import DEFAULT_RIG, RIG_NAMES, make_rig
+from .core.base import RigModel
+from .core.registry import make_rig
+from .node_params import (ParameterError, apply_limits, declare_settings, default_rig_name, optional_float,
+                          rig_kwargs)
+from .playout import BlockEvent, DriveRequest, Outcome, PlayoutController, PlayoutWorker, RigState
+from .stopping import stop_on_signals
 
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: the abort service (rig_contract.qos names it once it has ABORT_SERVICE)
+ABORT_SERVICE: str = getattr(qos, "ABORT_SERVICE", "rig/abort")
 
-
-def _float64_array(column: np.ndarray) -> array.array:
-    out = array.array("d")
-    out.frombytes(np.ascontiguousarray(column, dtype=np.float64).tobytes())
-    return out
-
-
-def channels_msg(names: list[str], units: list[str], data: np.ndarray) -> list[Channel]:
-    """Columns of ``data`` (samples x channels) as rig_msgs/Channel."""
-    return [Channel(name=n, unit=u, samples=_float64_array(data[:, i]))
-            for i, (n, u) in enumerate(zip(names, units))]
+_LEVELS = {"idle": DiagnosticStatus.OK, "playing": DiagnosticStatus.OK, "tripped": DiagnosticStatus.ERROR,
+           "fault": DiagnosticStatus.ERROR}
 
 
 class RigSimNode(Node):
-    """Thin ROS shell over a :class:`rig_sim.core.base.RigModel`."""
+    """The emulated rig controller on the rig topics.
 
-    def __init__(self, *, context=None, node_name: str = "rig_sim", model: Optional[RigModel] = None,
-                 parameter_overrides=None) -> None:
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [])
-        for name, (default, description) in {
-            "rig": (DEFAULT_RIG, f"rig model: {', '.join(RIG_NAMES)}"),
-            "real_time_factor": (0.0, "0 = as fast as possible; 1 = stream the response in real time"),
-            "noise_pct": (-1.0, "transducer noise RMS, % of the model's full scale; < 0 = the model's default"),
-            "seed": (0, "seed of the measurement noise"),
-            "block_size": (128, "samples per streamed ForceBlock"),
-            "status_period_s": (1.0, "period of rig/status and /diagnostics, s"),
-            "drive_limits": ([0.0], "per drive channel |u| limit (interlock); [0.0] = the model's"),
-            "response_limits": ([0.0], "per response channel |y| limit (interlock); [0.0] = the model's"),
-        }.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        rig_name = self.get_parameter("rig").value
-        if model is None:
-            if rig_name not in RIG_NAMES:
-                raise ValueError(f"parameter rig: unknown rig {rig_name!r}; choose one of {', '.join(RIG_NAMES)}")
-            kwargs = {"seed": int(self.get_parameter("seed").value)}
-            noise = float(self.get_parameter("noise_pct").value)
-            if noise >= 0:
-                kwargs["noise_pct"] = noise
-            model = make_rig(rig_name, **kwargs)
-        self.model = model
-        for name, specs in (("drive_limits", model.drives), ("response_limits", model.responses)):
-            limits = [float(v) for v in self.get_parameter(name).value]
-            if limits == [0.0]:
-                continue
-            if len(limits) != len(specs) or not all(v > 0 for v in limits):
-                raise ValueError(f"parameter {name}: needs {len(specs)} positive values "
-                                 f"({', '.join(c.name for c in specs)}), got {limits}")
-            for spec, limit in zip(specs, limits):
-                spec.limit = limit
-        self.rtf = float(self.get_parameter("real_time_factor").value)
-        if self.rtf < 0:
-            raise ValueError("parameter real_time_factor: must be >= 0 (0 = as fast as possible)")
-        self.block = max(1, int(self.get_parameter("block_size").value))
+    Parameters
+    ----------
+    context : rclpy.context.Context, optional
+        The context (tests give each their own).
+    node_name : str
+        The node's name.
+    namespace : str
+        The node's namespace (the default ``rig_name`` is it, without the leading slash).
+    model : RigModel, optional
+        A model to use instead of the ``rig`` parameter's.
+    parameter_overrides : list of Parameter, optional
+        Parameter values (as ``-p name:=value`` on the command line).
+    """
 
-        self._state = RigStatus.STATE_IDLE
-        self._reason = ""
-        self._trip_channel = ""
-        self._drive_id = ""
-        self._progress = 0.0
-        self._completed = 0
-        self._lock = threading.Lock()
-        self._results: dict[str, PlayoutResult] = {}
-        self._queue: "queue.Queue[Optional[TimeHistory]]" = queue.Queue()
-        self._stop = threading.Event()
-
-        self.pub_result = self.create_publisher(PlayoutResult, "rig/playout_result", RESULTS)
-        self.pub_stream = self.create_publisher(ForceBlock, "rig/force_stream", RELIABLE)
-        self.pub_status = self.create_publisher(RigStatus, "rig/status", LATCHED)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.sub_drive = self.create_subscription(TimeHistory, "rig/drive", self._on_drive, RELIABLE)
-        self.srv_reset = self.create_service(Trigger, "rig/reset", self._on_reset)
-        self.timer = self.create_timer(float(self.get_parameter("status_period_s").value), self._publish_status)
-        self._worker = threading.Thread(target=self._work, name="rig_sim-playout", daemon=True)
-        self._worker.start()
+    def __init__(self, *, context: Any = None, node_name: str = "rig_sim", namespace: Optional[str] = None,
+                 model: Optional[RigModel] = None, parameter_overrides: Optional[Sequence[Parameter]] = None) -> None:
+        super().__init__(node_name, context=context, namespace=namespace,
+                         parameter_overrides=list(parameter_overrides or []))
+        try:
+            self.settings = declare_settings(self)
+            self.model = self._make_model(model)
+        except Exception:
+            super().destroy_node()
+            raise
+        model = self.model
+        self.rig_name = default_rig_name(self.get_namespace(), model.name, self.settings.rig_name)
+        self.backend = model.backend
+        self._status_lock = threading.Lock()
+        self._stamp0 = self.get_clock().now()
+        self.controller = PlayoutController(
+            model, self.rig_name, block_size=self.settings.block_size,
+            real_time_factor=self.settings.real_time_factor, abort_ramp_s=self.settings.abort_ramp_s,
+            on_block=self._on_block, on_state=self._on_state, logger=self.get_logger())
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.pub_result = self.create_publisher(PlayoutResult, qos.RESULT_TOPIC, qos.RESULTS)
+        self.pub_stream = self.create_publisher(ForceBlock, qos.STREAM_TOPIC, qos.STREAM)
+        self.pub_status = self.create_publisher(RigStatus, qos.STATUS_TOPIC, qos.LATCHED)
+        self.pub_diag = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC, qos.RELIABLE)
+        self.worker = PlayoutWorker(self.controller, self._publish_outcome)
+        self.sub_drive = self.create_subscription(TimeHistory, qos.DRIVE_TOPIC, self._on_drive, qos.RELIABLE)
+        self.srv_reset = self.create_service(Trigger, qos.RESET_SERVICE, self._on_reset)
+        self.srv_abort = self.create_service(Trigger, ABORT_SERVICE, self._on_abort)
+        self.timer = self.create_timer(self.settings.status_period_s, self._publish_status)
         self._publish_status()
-        self.get_logger().info(f"rig {self.model.name!r} ready: drives {self.model.drive_channels}, "
-                               f"responses {self.model.response_channels} at {self.model.sample_rate:g} Hz")
+        self.get_logger().info(
+            f"rig {self.rig_name!r} ready: model {model.name!r}, kernel {self.backend}; drives "
+            f"{model.drive_channels}, responses {model.response_channels} at {model.sample_rate:g} Hz; "
+            f"real_time_factor {self.settings.real_time_factor:g}")
+
+    def _make_model(self, model: Optional[RigModel]) -> RigModel:
+        """The ``rig`` parameter's model (unless one is given), with the limit parameters applied."""
+        if model is None:
+            try:
+                model = make_rig(self.settings.rig, **rig_kwargs(self.settings))
+            except ValueError as exc:
+                raise ParameterError("rig", str(exc)) from None
+        apply_limits(model, self.settings)
+        return model
 
     # -- status ---------------------------------------------------------------------------
-    def _status_msg(self) -> RigStatus:
+    def _header(self, stamp: Optional[Time] = None) -> Header:
+        return Header(stamp=(stamp or self.get_clock().now()).to_msg(), frame_id=self.rig_name)
+
+    def status_msg(self, st: Optional[RigState] = None) -> RigStatus:
+        """The rig's status as a message.
+
+        Parameters
+        ----------
+        st : RigState, optional
+            The state (default: the controller's now).
+
+        Returns
+        -------
+        RigStatus
+            Channels, units, limits, sample rate, rig_name and the state.
+        """
+        st = st or self.controller.snapshot()
         m = self.model
-        with self._lock:
-            return RigStatus(header=self._header(), rig_name=m.name, state=self._state, reason=self._reason,
-                             channel=self._trip_channel, drive_id=self._drive_id, progress=self._progress,
-                             sample_rate=float(m.sample_rate), drive_channels=m.drive_channels,
-                             drive_units=m.drive_units, response_channels=m.response_channels,
-                             response_units=m.response_units, drive_limits=m.drive_limits.tolist(),
-                             response_limits=m.response_limits.tolist(), playouts_completed=self._completed)
+        return RigStatus(header=self._header(), rig_name=self.rig_name, state=STATE_CODES[st.state],
+                         reason=st.reason, channel=st.channel, drive_id=st.drive_id, progress=float(st.progress),
+                         sample_rate=float(m.sample_rate), drive_channels=m.drive_channels,
+                         drive_units=m.drive_units, response_channels=m.response_channels,
+                         response_units=m.response_units, drive_limits=[float(v) for v in m.drive_limits],
+                         response_limits=[float(v) for v in m.response_limits],
+                         playouts_completed=int(st.playouts_completed))
 
-    def _header(self) -> Header:
-        return Header(stamp=self.get_clock().now().to_msg(), frame_id=self.model.name)
+    def _publish_status(self, st: Optional[RigState] = None) -> None:
+        with self._status_lock:
+            st = st or self.controller.snapshot()
+            status = self.status_msg(st)
+            self.pub_status.publish(status)
+            diag = DiagnosticStatus(
+                level=_LEVELS[st.state], name=f"{self.get_name()}: rig", hardware_id=self.rig_name,
+                message=st.state + (f": {status.reason}" if status.reason else ""),
+                values=[KeyValue(key="kernel", value=self.backend), KeyValue(key="model", value=self.model.name),
+                        KeyValue(key="drive_id", value=status.drive_id),
+                        KeyValue(key="progress", value=f"{status.progress:.3f}"),
+                        KeyValue(key="trip_channel", value=status.channel),
+                        KeyValue(key="playouts_completed", value=str(status.playouts_completed)),
+                        KeyValue(key="sample_rate", value=f"{status.sample_rate:g}")])
+            self.pub_diag.publish(DiagnosticArray(header=status.header, status=[diag]))
 
-    def _publish_status(self) -> None:
-        status = self._status_msg()
-        self.pub_status.publish(status)
-        names = {RigStatus.STATE_IDLE: "idle", RigStatus.STATE_PLAYING: "playing",
-                 RigStatus.STATE_TRIPPED: "tripped", RigStatus.STATE_FAULT: "fault"}
-        level = {RigStatus.STATE_IDLE: DiagnosticStatus.OK, RigStatus.STATE_PLAYING: DiagnosticStatus.OK,
-                 RigStatus.STATE_TRIPPED: DiagnosticStatus.ERROR, RigStatus.STATE_FAULT: DiagnosticStatus.ERROR}
-        diag = DiagnosticStatus(level=level[status.state], name=f"{self.get_name()}: rig",
-                                message=names[status.state] + (f": {status.reason}" if status.reason else ""),
-                                hardware_id=status.rig_name,
-                                values=[KeyValue(key="drive_id", value=status.drive_id),
-                                        KeyValue(key="progress", value=f"{status.progress:.3f}"),
-                                        KeyValue(key="trip_channel", value=status.channel),
-                                        KeyValue(key="playouts_completed", value=str(status.playouts_completed)),
-                                        KeyValue(key="sample_rate", value=f"{status.sample_rate:g}")])
-        self.pub_diag.publish(DiagnosticArray(header=status.header, status=[diag]))
+    def _on_state(self, st: RigState) -> None:
+        self._publish_status(st)
 
-    def _set_state(self, state: int, reason: str = "", channel: str = "", drive_id: Optional[str] = None,
-                   progress: Optional[float] = None) -> None:
-        with self._lock:
-            self._state, self._reason, self._trip_channel = state, reason, channel
-            if drive_id is not None:
-                self._drive_id = drive_id
-            if progress is not None:
-                self._progress = progress
-        self._publish_status()
-
-    def _on_reset(self, _request, response):
-        with self._lock:
-            was = self._state
-        if was == RigStatus.STATE_PLAYING:
-            response.success, response.message = False, "rig is playing; a reset clears trips only"
-            return response
-        self._set_state(RigStatus.STATE_IDLE)
-        response.success = True
-        response.message = "trip cleared" if was == RigStatus.STATE_TRIPPED else "rig was not tripped"
+    # -- services and parameters ----------------------------------------------------------
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self.controller.reset()
         return response
 
-    # -- playouts -------------------------------------------------------------------------
+    def _on_abort(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self.controller.abort("aborted on request (rig/abort)")
+        if response.success:
+            self.get_logger().warning(response.message)
+        return response
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == "real_time_factor":
+                value = optional_float(p.value)
+                if value is None or value < 0:
+                    return SetParametersResult(successful=False, reason="real_time_factor: a number >= 0")
+                self.controller.real_time_factor = value
+        return SetParametersResult(successful=True)
+
+    # -- drives and answers ---------------------------------------------------------------
     def _on_drive(self, msg: TimeHistory) -> None:
-        self._queue.put(msg)
+        req = DriveRequest(drive_id=msg.id, rig_name=msg.rig_name, sample_rate=float(msg.sample_rate),
+                           channels=[c.name for c in msg.channels], units=[c.unit for c in msg.channels],
+                           samples=[samples_array(c.samples) for c in msg.channels], purpose=int(msg.purpose),
+                           iteration=int(msg.iteration))
+        if self.controller.addressed(req):      # another rig's drive is not even queued
+            self.worker.submit(req)
 
-    def _work(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = self._queue.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if msg is None:
-                break
-            try:
-                self._play(msg)
-            except Exception as exc:  # never let the worker die silently
-                self.get_logger().error(f"playout {msg.id!r} failed: {exc}")
-                self._answer(msg, PlayoutResult.RESULT_REJECTED, f"internal error: {exc}",
-                             np.zeros((0, len(self.model.responses))), 0)
-
-    def _answer(self, drive: TimeHistory, result: int, reason: str, response: np.ndarray, played: int,
-                channel: str = "") -> None:
+    def _on_block(self, ev: BlockEvent) -> None:
         m = self.model
-        th = TimeHistory(header=self._header(), id=drive.id, kind=TimeHistory.KIND_RESPONSE,
-                         purpose=drive.purpose, iteration=drive.iteration, sample_rate=float(m.sample_rate),
-                         channels=channels_msg(m.response_channels, m.response_units, response))
-        res = PlayoutResult(header=self._header(), drive_id=drive.id, result=result, reason=reason,
-                            channel=channel, samples_played=int(played), response=th)
-        if result == PlayoutResult.RESULT_COMPLETED:
-            self._results[drive.id] = res
-            if len(self._results) > 8:
-                self._results.pop(next(iter(self._results)))
-        self.pub_result.publish(res)
+        if ev.first_sample == 0:
+            self._stamp0 = self.get_clock().now()
+        stamp = self._stamp0 + Duration(nanoseconds=int(ev.first_sample / m.sample_rate * 1e9))
+        self.pub_stream.publish(ForceBlock(
+            header=self._header(stamp), drive_id=ev.drive_id, first_sample=int(ev.first_sample),
+            total_samples=int(ev.total_samples), sample_rate=float(m.sample_rate),
+            channels=channels_msg(m.response_channels, m.response_units, ev.response)))
 
-    def _validate(self, msg: TimeHistory) -> tuple[Optional[np.ndarray], str]:
-        m = self.model
-        names = [c.name for c in msg.channels]
-        if names != m.drive_channels:
-            return None, f"drive channels {names} do not match the rig's {m.drive_channels}"
-        if abs(msg.sample_rate - m.sample_rate) > 1e-9 * m.sample_rate:
-            return None, f"drive sample_rate {msg.sample_rate:g} Hz, the rig plays {m.sample_rate:g} Hz"
-        lengths = {len(c.samples) for c in msg.channels}
-        if len(lengths) != 1 or 0 in lengths:
-            return None, f"drive channels have unequal or zero lengths {sorted(lengths)}"
-        data = np.stack([np.asarray(c.samples, dtype=np.float64) for c in msg.channels], axis=1)
-        if not np.all(np.isfinite(data)):
-            return None, "drive contains NaN or Inf"
-        return data, ""
+    def result_msg(self, outcome: Outcome) -> PlayoutResult:
+        """An outcome as a PlayoutResult whose response carries the drive's id and this rig's name.
 
-    def _play(self, msg: TimeHistory) -> None:
-        m = self.model
-        if msg.id in self._results:  # a retried drive that was already played: answer again
-            self.pub_result.publish(self._results[msg.id])
-            return
-        with self._lock:
-            state = self._state
-        if state == RigStatus.STATE_TRIPPED:
-            self._answer(msg, PlayoutResult.RESULT_REJECTED,
-                         f"rig is tripped ({self._reason}); call rig/reset first", np.zeros((0, len(m.responses))), 0)
-            return
-        drive, why = self._validate(msg)
-        if drive is None:
-            self.get_logger().warning(f"drive {msg.id!r} rejected: {why}")
-            self._answer(msg, PlayoutResult.RESULT_REJECTED, why, np.zeros((0, len(m.responses))), 0)
-            return
-        self._set_state(RigStatus.STATE_PLAYING, drive_id=msg.id, progress=0.0)
-        trip: Optional[InterlockTrip] = None
-        try:
-            response = m.play(drive)
-            played = drive.shape[0]
-        except InterlockTrip as exc:
-            trip = exc
-            response = exc.partial_response
-            played = exc.samples_played
-        self._stream(msg, response, drive.shape[0])
-        if trip is not None:
-            self.get_logger().error(f"playout {msg.id!r} tripped on {trip.channel}: {trip.reason}")
-            self._set_state(RigStatus.STATE_TRIPPED, reason=trip.reason, channel=trip.channel,
-                            progress=played / drive.shape[0])
-            self._answer(msg, PlayoutResult.RESULT_TRIPPED, trip.reason, response, played, trip.channel)
-            return
-        with self._lock:
-            self._completed += 1
-        self._set_state(RigStatus.STATE_IDLE, progress=1.0)
-        self._answer(msg, PlayoutResult.RESULT_COMPLETED, "", response, played)
+        Parameters
+        ----------
+        outcome : Outcome
+            The controller's answer.
 
-    def _stream(self, msg: TimeHistory, response: np.ndarray, total: int) -> None:
-        m = self.model
-        fs = m.sample_rate
-        t0 = time.monotonic()
-        stamp0 = self.get_clock().now()
-        for start in range(0, response.shape[0], self.block):
-            if self._stop.is_set():
-                return
-            stop = min(start + self.block, response.shape[0])
-            if self.rtf > 0:
-                due = t0 + stop / fs / self.rtf
-                delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-            header = self._header()
-            header.stamp = (stamp0 + rclpy.duration.Duration(nanoseconds=int(start / fs * 1e9))).to_msg()
-            self.pub_stream.publish(ForceBlock(header=header, drive_id=msg.id, first_sample=start,
-                                               total_samples=total, sample_rate=float(fs),
-                                               channels=channels_msg(m.response_channels, m.response_units,
-                                                                     response[start:stop])))
-            with self._lock:
-                self._progress = stop / total
+        Returns
+        -------
+        PlayoutResult
+            The message.
+        """
+        m, req = self.model, outcome.request
+        header = self._header()
+        response = time_history_msg(outcome.response.reshape(-1, len(m.responses)), sample_rate=m.sample_rate,
+                                    names=m.response_channels, units=m.response_units, kind="response",
+                                    purpose=PURPOSE_NAMES.get(req.purpose, ""), iteration=req.iteration,
+                                    record_id=req.drive_id, rig_name=self.rig_name, header=header)
+        response.purpose = int(req.purpose)
+        return PlayoutResult(header=header, drive_id=req.drive_id, result=RESULT_CODES[outcome.result],
+                             reason=outcome.reason, channel=outcome.channel,
+                             samples_played=int(outcome.samples_played), response=response)
 
-    def destroy_node(self) -> bool:
-        self._stop.set()
-        self._queue.put(None)
-        self._worker.join(timeout=5.0)
-        return super().destroy_node()
+    def _publish_outcome(self, outcome: Outcome) -> None:
+        self.pub_result.publish(self.result_msg(outcome))
+
+    def destroy_node(self) -> None:
+        """Abort the playout in flight (answered ABORTED), stop the worker, destroy the node."""
+        self.worker.close()
+        super().destroy_node()
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
+def run(args: Optional[list[str]], stop: threading.Event) -> int:
+    """Run the node until ``stop`` is set (by SIGINT or SIGTERM, see :mod:`rig_sim.cli`).
+
+    Parameters
+    ----------
+    args : list of str, optional
+        Command line (default ``sys.argv``), with ``--ros-args``.
+    stop : threading.Event
+        Set to stop: the playout in flight is aborted (and answered), the node destroyed.
+
+    Returns
+    -------
+    int
+        0 after a clean stop; 2 after a bad parameter (one line ``rig_sim: error: parameter
+        <name>: <reason>`` on stderr).
+    """
     try:
-        node = RigSimNode()
-    except ValueError as exc:
-        print(f"rig_sim: error: {exc}")
-        rclpy.try_shutdown()
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # malformed --ros-args
+        sys.stderr.write(f"rig_sim: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}\n")
         return 2
+    node: Optional[RigSimNode] = None
+    executor = SingleThreadedExecutor()
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        try:
+            node = RigSimNode()
+        except ParameterError as exc:
+            sys.stderr.write(f"rig_sim: error: {exc}\n")
+            return 2
+        executor.add_node(node)
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
     return 0
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """Take SIGINT and SIGTERM, then :func:`run` (the executable enters at :func:`rig_sim.cli.main`).
+
+    Parameters
+    ----------
+    args : list of str, optional
+        Command line.
+
+    Returns
+    -------
+    int
+        The exit status of :func:`run`.
+    """
+    return run(args, stop_on_signals())
 
 
 if __name__ == "__main__":
