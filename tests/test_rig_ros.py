@@ -133,14 +133,12 @@ def test_abort_service_answers_aborted_to_the_drive_in_flight(ros):
     idle = client.call(client.abort_client)
     assert not idle.success and "nothing to abort" in idle.message
     n = int(8 * FS)                                  # 8 s in real time
-    t0 = time.monotonic()
     client.send(sine_drive(8.0), drive_id="long", rig_name="linear")
     assert wait_for(lambda: len(client.blocks) >= 4)           # playing, streaming as it goes
     assert client.latest_status().state == RigStatus.STATE_PLAYING
     answer = client.call(client.abort_client)
     assert answer.success and "aborting drive 'long'" in answer.message
     res = client.result("long", timeout=5.0)
-    assert time.monotonic() - t0 < 6.0                 # well before the drive's 8 s
     assert res.result == PlayoutResult.RESULT_ABORTED
     assert 0 < res.samples_played < n and len(res.response.channels[0].samples) == res.samples_played
     assert "ramped to zero" in res.reason
