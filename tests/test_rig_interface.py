@@ -79,10 +79,10 @@ def test_two_rigs_and_no_choice_exit_3_naming_both_and_a_choice_plays_only_that_
         out = iterate(domain, tmp_path / "b", "rig_namespace:=/rig_b")
         assert out.returncode == 0, out.stdout + out.stderr
         summary = json.loads((tmp_path / "b" / "latest" / "summary.json").read_text())
-        assert summary["rig"] == "linear" and summary["converged"]
+        assert summary["rig"] == "rig_b" and summary["converged"]      # a rig in a namespace is named by it
     finally:
         logs = [r.stop() for r in rigs]
-    assert "playout" not in logs[0].lower() or "ready" in logs[0]   # rig_a never played a drive
+    assert "ignoring drive" not in logs[0] and "tripped" not in logs[0]   # rig_a saw no drive at all
 
 
 def test_a_rig_killed_mid_playout_ends_the_campaign_within_10_s(tmp_path):

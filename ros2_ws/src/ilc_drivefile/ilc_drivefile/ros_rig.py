@@ -19,12 +19,11 @@ import numpy as np
 from rclpy.node import Node
 from rig_contract.codes import RESULT_CODES
 from rig_contract.convert import channel_names, time_history_array, time_history_msg
-from rig_contract.qos import DRIVE_TOPIC, LATCHED, RELIABLE, RESULT_TOPIC, RESULTS, STATUS_TOPIC
+from rig_contract.qos import ABORT_SERVICE, DRIVE_TOPIC, LATCHED, RELIABLE, RESULT_TOPIC, RESULTS, STATUS_TOPIC
 from rig_msgs.msg import PlayoutResult, RigStatus, TimeHistory
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-ABORT_SERVICE = "rig/abort"
 #: how long after the first rig is seen the graph is watched for a second one, s
 DISCOVERY_GRACE_S = 1.0
 #: heartbeat periods of silence after which the rig is dead

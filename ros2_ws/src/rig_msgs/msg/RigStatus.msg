@@ -1,8 +1,8 @@
 # State of the rig controller, published periodically (transient local) and on every change.
 uint8 STATE_IDLE = 0
 uint8 STATE_PLAYING = 1
-uint8 STATE_TRIPPED = 2      # an interlock fired; a reset (service or next drive) clears it
-uint8 STATE_FAULT = 3        # the rig cannot play (hydraulics off, configuration error ...)
+uint8 STATE_TRIPPED = 2      # an interlock fired; drives are refused until the rig/reset service clears it
+uint8 STATE_FAULT = 3        # the rig cannot play (hydraulics off, a model failure ...); rig/reset clears it
 
 std_msgs/Header header
 string rig_name              # e.g. "suspension", "published"

@@ -44,8 +44,7 @@ from .node_params import (ParameterError, apply_limits, declare_settings, defaul
 from .playout import BlockEvent, DriveRequest, Outcome, PlayoutController, PlayoutWorker, RigState
 from .stopping import stop_on_signals
 
-#: the abort service (rig_contract.qos names it once it has ABORT_SERVICE)
-ABORT_SERVICE: str = getattr(qos, "ABORT_SERVICE", "rig/abort")
+ABORT_SERVICE: str = qos.ABORT_SERVICE
 
 _LEVELS = {"idle": DiagnosticStatus.OK, "playing": DiagnosticStatus.OK, "tripped": DiagnosticStatus.ERROR,
            "fault": DiagnosticStatus.ERROR}
@@ -138,7 +137,8 @@ class RigSimNode(Node):
                          drive_units=m.drive_units, response_channels=m.response_channels,
                          response_units=m.response_units, drive_limits=[float(v) for v in m.drive_limits],
                          response_limits=[float(v) for v in m.response_limits],
-                         playouts_completed=int(st.playouts_completed))
+                         playouts_completed=int(st.playouts_completed),
+                         status_period=float(self.settings.status_period_s), kernel=str(self.backend))
 
     def _publish_status(self, st: Optional[RigState] = None) -> None:
         with self._status_lock:
