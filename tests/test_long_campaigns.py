@@ -66,6 +66,7 @@ def test_a_signal_stops_within_2_s_and_writes_the_outputs(tmp_path: Path, sig, c
     run = tmp_path / "latest"
     summary = json.loads((run / "summary.json").read_text())
     assert summary["failure"]["kind"] == "stopped" and signal.Signals(sig).name in summary["stop_reason"]
+    assert "aborted on the rig" in summary["stop_reason"]        # the rig answered RESULT_ABORTED
     assert [i["k"] for i in summary["iterations"]] == [0, 1]
     assert (run / "drive_final.drv").is_file() and (run / "report.md").is_file()
     assert (run / "checkpoint.npz").is_file()

@@ -253,7 +253,7 @@ class CampaignRunner:
                 self.obs.checkpoint(st)
         except RigFailure as exc:
             reason = self.stop()
-            self._fail("stopped" if reason else "rig", reason or str(exc))
+            self._fail("stopped" if reason else "rig", f"{reason}; {exc}" if reason else str(exc))
         except _Stopped as exc:
             self._fail("stopped", str(exc))
         except OSError as exc:   # an observer could not write (OutputError, or ENOSPC from a writer)
