@@ -113,3 +113,48 @@ def test_bad_starting_points_are_refused_in_one_line(tmp_path: Path):
             assert not (tmp_path / "runs").exists()
     finally:
         rig.stop()
+
+
+def _csv(path: Path) -> np.ndarray:
+    from ilc_drivefile.core.files import read_time_history
+    return read_time_history(path).data
+
+
+def test_kill_9_then_resume_equals_an_uninterrupted_campaign(tmp_path: Path):
+    """On a deterministic rig (no transducer noise) a campaign killed mid-playout and resumed in
+    its run directory ends with the same iterations and final drive as one never killed; only
+    the playout in flight is played again, the identification once; the record stays one."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    domain = next_domain_id()
+    params = ("identification_s:=32.0",)
+    rig = Rig(domain, "noise_pct:=0.0", "real_time_factor:=8.0")
+    try:
+        rig.wait_ready()
+        whole = iterate(domain, tmp_path / "whole", *params)
+        assert whole.returncode == 0, whole.stdout + whole.stderr
+        it = Iterate(domain, *params, f"output_dir:={tmp_path / 'cut'}")
+        it.wait_for("k=  2")
+        time.sleep(1.0)                                  # inside iteration 3's playout
+        it.proc.kill()
+        it.finish()
+        run = (tmp_path / "cut" / "latest").resolve()
+        assert not (run / "summary.json").exists()
+        resumed = iterate(domain, tmp_path / "cut", "resume:=latest")
+        assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    finally:
+        rig.stop()
+    a = json.loads((tmp_path / "whole" / "latest" / "summary.json").read_text())
+    b = json.loads((run / "summary.json").read_text())
+    assert [i["k"] for i in b["iterations"]] == [i["k"] for i in a["iterations"]]
+    for x, y in zip(a["iterations"], b["iterations"]):
+        assert x["rms_error_pct"] == pytest.approx(y["rms_error_pct"], abs=1e-6)
+    assert b["playouts"] == a["playouts"] and b["playouts"]["identification"] == 1
+    fa, fb = _csv(tmp_path / "whole" / "latest" / "drive_final.csv"), _csv(run / "drive_final.csv")
+    np.testing.assert_allclose(fb, fa, rtol=0, atol=1e-6 * np.abs(fa).max())
+    resumed_lines = [ln for ln in resumed.stdout.splitlines() if ln.startswith("k=")]
+    assert resumed_lines and not resumed_lines[0].startswith("k=  0")   # nothing completed is played again
+    with open(run / "campaign.mcap", "rb") as fh:                      # one record, standard readers open it
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        reports = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/campaign/iteration_report"])]
+    assert [r.iteration for r in reports] == [i["k"] for i in b["iterations"]]

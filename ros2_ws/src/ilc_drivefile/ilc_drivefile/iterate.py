@@ -90,13 +90,15 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
         error(err, exc)
         return ExitCode.OUTPUT
     s, info, target = p.settings, p.info, p.target
+    node.settings = s                 # a resumed campaign's own settings, for its reports
     node.get_logger().info(f"rig {info.name!r} at {info.sample_rate:g} Hz, target {target.source} "
                            f"({target.num_samples} samples x {target.num_channels}), method {s.config.method}"
                            + (f" gain {s.config.gain:g}" if s.config.method == "classical" else f" variant {s.variant}")
                            + (f", resuming {run.path}" if p.resume_dir else f", output {run.path}"))
     node.publish_target(target.data, target.sample_rate, list(target.channel_names), list(target.units))
-    recording = CampaignRecording(node, run, target, info, out=out)
-    extra = {"parameters": s.values, "target_sha256": p.target_sha256, "campaign_id": node.campaign_id,
+    campaign_id = p.campaign_id or node.campaign_id
+    recording = CampaignRecording(node, run, target, info, out=out, settings=s, campaign_id=campaign_id)
+    extra = {"parameters": s.values, "target_sha256": p.target_sha256, "campaign_id": campaign_id,
              "rig": {"name": info.name, "drive_channels": info.drive_channels,
                      "response_channels": info.response_channels, "sample_rate": info.sample_rate}}
     report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate))

@@ -40,6 +40,7 @@ class Prepared:
     runner: CampaignRunner
     resume_dir: Optional[Path] = None  # the run directory continued, or None for a new run
     target_sha256: str = ""
+    campaign_id: str = ""              # a resumed campaign keeps its id
 
 
 #: the longest target accepted, as float64 bytes: a campaign holds a few records of its length
@@ -146,4 +147,4 @@ def prepare(rig: RosRig, settings: IterateSettings, stop: Any = None) -> Prepare
     runner = CampaignRunner(rig, target.data, settings.config, estimate=estimate, state=state, stop=stop,
                             initial_drive=initial)
     return Prepared(settings=settings, target=target, info=info, runner=runner, resume_dir=resume_dir,
-                    target_sha256=digest)
+                    target_sha256=digest, campaign_id=str(extra.get("campaign_id", "")))

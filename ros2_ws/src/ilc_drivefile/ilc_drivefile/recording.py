@@ -15,6 +15,7 @@ from .core.campaign import CampaignResult, Observer
 from .core.records import TimeHistory
 from .record.writer import CampaignRecorder
 from .node import IlcNode
+from .parameters import IterateSettings
 from .progress import ConsoleProgress
 from .ros_rig import RigInfo
 from .rundir import MCAP, RunDirectory
@@ -24,15 +25,19 @@ class CampaignRecording:
     """The MCAP record and the progress line of one run, subscribed to the rig's topics."""
 
     def __init__(self, node: IlcNode, run: RunDirectory, target: TimeHistory, info: RigInfo, *,
-                 out: TextIO, progress: bool = True) -> None:
+                 out: TextIO, settings: Optional[IterateSettings] = None, campaign_id: str = "",
+                 progress: bool = True) -> None:
+        """``settings``/``campaign_id``: the campaign's (a resumed one keeps its own); an existing
+        record in ``run`` is continued."""
         self.node = node
-        cfg = node.settings.config
+        s = settings or node.settings
         self.logger = CampaignRecorder(
-            run.file(MCAP), campaign_id=node.campaign_id, channel_names=list(target.channel_names),
+            run.file(MCAP), campaign_id=campaign_id or node.campaign_id, channel_names=list(target.channel_names),
             units=list(target.units), drive_channels=list(info.drive_channels), drive_units=list(info.drive_units),
-            sample_rate=info.sample_rate, target=target.data, parameters=dict(node.settings.values),
-            method=cfg.method, tolerance_pct=cfg.tolerance_pct, rig_name=info.name)
-        run.outputs.append(MCAP)
+            sample_rate=info.sample_rate, target=target.data, parameters=dict(s.values),
+            method=s.config.method, tolerance_pct=s.config.tolerance_pct, rig_name=info.name)
+        if MCAP not in run.outputs:
+            run.outputs.append(MCAP)
         self._previous = node.rig.on_result
         node.rig.on_result = self._on_result
         self.subs = [node.create_subscription(RigStatus, node.rig.topic(STATUS_TOPIC), self.logger.log_rig_status,
