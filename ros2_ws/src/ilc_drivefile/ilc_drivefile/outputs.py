@@ -72,11 +72,12 @@ class IterationDrives(Observer):
                                  **self.options)
 
 
-def write_report_into(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo) -> dict[str, Any]:
+def write_report_into(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo,
+                      keep: tuple[str, ...] = ()) -> dict[str, Any]:
     """The report's figures and report.md; a figure that fails must not lose the run."""
     try:
         rep = write_report(run.path, result, target.data, info.sample_rate, list(target.channel_names),
-                           list(target.units), list(info.drive_channels), list(info.drive_units))
+                           list(target.units), list(info.drive_channels), list(info.drive_units), keep=keep)
     except OutputError:
         raise
     except Exception as exc:  # matplotlib failing on a figure
@@ -106,6 +107,7 @@ class ReportRenderer(Observer):
         self._closed = False
         self.rendered: Optional[tuple[int, int]] = None   # (iterations, playouts) of the report on disk
         self.fields: dict[str, Any] = {}
+        self.keep: tuple[str, ...] = ()               # figures already drawn that cannot change
         self._thread = threading.Thread(target=self._work, name="report", daemon=True)
         self._thread.start()
 
@@ -133,8 +135,10 @@ class ReportRenderer(Observer):
                     return
                 snap, self._pending, self._busy = self._pending, None, True
             try:
-                self.fields = write_report_into(self.run, snap, self.target, self.info)
+                self.fields = write_report_into(self.run, snap, self.target, self.info, self.keep)
                 self.rendered = (len(snap.iterations), snap.total_playouts)
+                if snap.estimate is not None:
+                    self.keep = ("frf_magnitude", "frf_phase")   # the estimate is fixed once identified
             except OutputError as exc:
                 self.fields = {"report_error": str(exc)}
             finally:
@@ -163,7 +167,7 @@ class ReportRenderer(Observer):
             self.run.remove_temporaries()
             return {**self.fields, "report_iterations": self.rendered[0] if self.rendered else 0}
         self._thread.join(timeout=1.0)
-        return write_report_into(self.run, result, self.target, self.info)
+        return write_report_into(self.run, result, self.target, self.info, self.keep)
 
 
 def write_final(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo,

@@ -56,8 +56,12 @@ def _damage(r: np.ndarray, y: np.ndarray, names, slope_m: float, k: int) -> tupl
 
 def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channel_names: Sequence[str],
                  units: Sequence[str], drive_channels: Sequence[str], drive_units: Sequence[str],
-                 slope_m: float = 5.0) -> dict[str, Any]:
-    """Draw the figures and write report.md into ``run_dir``; returns ``{"report": {...}}``."""
+                 slope_m: float = 5.0, keep: Sequence[str] = ()) -> dict[str, Any]:
+    """Draw the figures and write report.md into ``run_dir``; returns ``{"report": {...}}``.
+
+    ``keep``: figure keys (e.g. the FRF's, which do not change during a campaign) whose PNG
+    already in ``run_dir`` is kept instead of drawn again.
+    """
     run_dir = Path(run_dir)
     fs, names, units = float(sample_rate), list(channel_names), list(units)
     target = np.asarray(target, dtype=np.float64)
@@ -71,6 +75,9 @@ def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channe
     est, band = result.estimate, tuple(result.config.band)
     if est is not None:
         for key, phase in (("frf_magnitude", False), ("frf_phase", True)):
+            if key in keep and (run_dir / f"{key}.png").is_file():
+                figures[key] = f"{key}.png"
+                continue
             save(key, fig.frf(est, band, names, units, list(drive_channels), list(drive_units), phase=phase))
     else:
         notes.append("no FRF: the identification did not complete")
