@@ -175,3 +175,31 @@ def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, 
     assert summary["failed"] and summary["failure"]["kind"] == "rig"
     assert (run / "drive_final.drv").is_file() and (run / "report.md").is_file()
     assert "Traceback" not in out.getvalue() + err.getvalue()
+
+
+@pytest.mark.parametrize("params,code,word", [
+    ([("identification_s", 1.0)], 2, "identification_s"),
+    ([("nfft", 1000000)], 2, "identification_s"),
+    ([("band_high_hz", 200.0)], 2, "band_high_hz"),
+    ([("identification_level", 0.6)], 2, "identification_level"),
+    ([], 3, "tripped"),
+])
+def test_what_only_the_rig_makes_impossible_is_refused_before_a_run_exists(ros, tmp_path, params, code, word):
+    """Checks that need the rig (its sample rate, limits, state) still come before the run directory."""
+    import io
+
+    from ilc_drivefile.node import IlcNode
+    from ilc_drivefile.iterate import run_iterate
+    from rig_msgs.msg import RigStatus
+
+    ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_{word}_{len(params)}", parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path / "runs")), *[Parameter(k, value=v) for k, v in params]]))
+    ilc.rig = InProcessRig(nan_at=-1)
+    if not params:
+        ilc.rig.status = RigStatus(rig_name="inprocess", state=RigStatus.STATE_TRIPPED, channel="Fz_vert",
+                                   reason="response limit 25000 N exceeded")
+    out, err = io.StringIO(), io.StringIO()
+    assert run_iterate(ilc, out, err=err) == code
+    lines = err.getvalue().splitlines()
+    assert len(lines) == 1 and word in lines[0] and "np." not in lines[0], lines
+    assert not (tmp_path / "runs").exists()
