@@ -22,7 +22,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from ..core.atomic import atomic_write_bytes, atomic_write_text
-from ..core.damage import damage_ratio, pseudo_damage
+from ..core.damage import pseudo_damage
 from . import figures as fig
 from .markdown import FIGURES, report_markdown
 
@@ -47,10 +47,13 @@ def final_response(result) -> tuple[Optional[int], Optional[np.ndarray], Optiona
 
 
 def _damage(r: np.ndarray, y: np.ndarray, names, slope_m: float, k: int) -> tuple[dict[str, Any], np.ndarray]:
-    ratio = damage_ratio(y, r, slope_m)
+    """Pseudo-damage of target and response per channel (each counted once) and their ratio."""
+    dt = np.array([pseudo_damage(r[:, c], slope_m) for c in range(r.shape[1])])
+    dy = np.array([pseudo_damage(y[:, c], slope_m) for c in range(y.shape[1])])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dt > 0, dy / np.where(dt > 0, dt, 1.0), np.nan)
     return {"slope_m": float(slope_m), "iteration": k, "channels": {
-        fig.name(names, c): {"target": _num(pseudo_damage(r[:, c], slope_m)),
-                             "response": _num(pseudo_damage(y[:, c], slope_m)), "ratio": _num(ratio[c])}
+        fig.name(names, c): {"target": _num(dt[c]), "response": _num(dy[c]), "ratio": _num(ratio[c])}
         for c in range(r.shape[1])}}, ratio
 
 
@@ -94,9 +97,15 @@ def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channe
         n = min(y.shape[0], target.shape[0])
         r, y = target[:n], y[:n]
         t = np.arange(n) / fs
-        save("target_vs_response", fig.target_vs_response(t, r, y, names, units, k))
-        save("error", fig.error(t, r - y, names, units, errs))
-        save("psd", fig.psd(r, y, fs, names, units))
+        shown = fig.shown_channels(errs)
+        if len(shown) < r.shape[1]:
+            notes.append(f"the time histories and PSDs show the {len(shown)} of {r.shape[1]} channels with "
+                         "the largest error")
+        rs, ys = r[:, shown], y[:, shown]
+        ns, us, es = [fig.name(names, c) for c in shown], [fig.unit(units, c) for c in shown], [errs[c] for c in shown]
+        save("target_vs_response", fig.target_vs_response(t, rs, ys, ns, us, k))
+        save("error", fig.error(t, rs - ys, ns, us, es))
+        save("psd", fig.psd(rs, ys, fs, ns, us))
         damage, ratio = _damage(r, y, names, slope_m, k)
         save("damage", fig.damage(ratio, names, slope_m, k))
     final = None

@@ -2,6 +2,10 @@
 
 matplotlib with the Agg backend (nothing shown); the caller writes the bytes atomically.
 Functions take plain arrays and names, not the campaign objects, so each can be drawn alone.
+They stay readable and quick at full-vehicle scale: time histories are drawn as a min/max
+envelope of at most :data:`MAX_POINTS` points per curve (every peak kept), at most
+:data:`MAX_CHANNELS` channels are drawn per figure (the callers choose which), and an FRF
+of more than :data:`MAX_FRF_MATRIX` channels shows its diagonal only.
 """
 from __future__ import annotations
 
@@ -11,6 +15,53 @@ from typing import Sequence
 import numpy as np
 
 DPI = 90
+MAX_POINTS = 4000        # per curve, as a min/max envelope
+MAX_CHANNELS = 6         # per time-history figure
+MAX_FRF_MATRIX = 4       # above: the diagonal |G_ii| only
+
+
+def envelope(t: np.ndarray, x: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, x) thinned to at most ``max_points`` as the min and max of each bucket, in time order.
+
+    Parameters
+    ----------
+    t, x : ndarray
+        Times and values (1-D, same length).
+    max_points : int
+        Points kept.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        The same curve as drawn at the figure's resolution: peaks and troughs are kept.
+    """
+    n = x.shape[0]
+    if n <= max_points:
+        return t, x
+    b = int(np.ceil(2 * n / max_points))
+    m = n // b
+    xb = x[:m * b].reshape(m, b)
+    tb = t[:m * b].reshape(m, b)
+    lo, hi = np.argmin(xb, axis=1), np.argmax(xb, axis=1)
+    first = np.minimum(lo, hi)
+    second = np.maximum(lo, hi)
+    rows = np.arange(m)
+    idx_t = np.stack([tb[rows, first], tb[rows, second]], axis=1).ravel()
+    idx_x = np.stack([xb[rows, first], xb[rows, second]], axis=1).ravel()
+    return idx_t, idx_x
+
+
+def shown_channels(rms_error_pct: Sequence[float], limit: int = MAX_CHANNELS) -> list[int]:
+    """The channels a time-history figure draws: all, or the ``limit`` with the largest error (in order)."""
+    errs = np.nan_to_num(np.asarray(rms_error_pct, dtype=np.float64), nan=np.inf)
+    if errs.size <= limit:
+        return list(range(errs.size))
+    return sorted(int(i) for i in np.argsort(-errs, kind="stable")[:limit])
+
+
+def _grid(fig, hspace: float = 0.55, wspace: float = 0.35) -> None:
+    """Fixed margins: half the drawing time of a tight or constrained layout."""
+    fig.subplots_adjust(left=0.08, right=0.94, top=0.92, bottom=0.07, hspace=hspace, wspace=wspace)
 
 
 def pyplot():
@@ -38,42 +89,54 @@ def unit(units: Sequence[str], i: int) -> str:
     return units[i] if i < len(units) and units[i] else "-"
 
 
+def _frf_pairs(m_count: int, n_count: int) -> tuple[list[tuple[int, int]], int, int]:
+    """The (response, drive) pairs drawn and the grid: the whole matrix, or its diagonal."""
+    if max(m_count, n_count) <= MAX_FRF_MATRIX:
+        return [(m, a) for m in range(m_count) for a in range(n_count)], m_count, n_count
+    diag = [(i, i) for i in range(min(m_count, n_count))]
+    cols = min(4, len(diag))
+    return diag, -(-len(diag) // cols), cols
+
+
 def frf(est, band: tuple[float, float], names, units, dnames, dunits, *, phase: bool) -> bytes:
-    """|G(f)| with each response's multiple coherence (or the phase) per response/drive pair."""
+    """|G(f)| with each response's multiple coherence (or the phase) per response/drive pair
+    (the diagonal pairs only for more than :data:`MAX_FRF_MATRIX` channels)."""
     plt = pyplot()
     f = est.freqs
     sel = (f > 0) & (f <= min(band[1], f[-1]))  # no excitation above the band: H1 is noise there
     m_count, n_count = est.frf.shape[1], est.frf.shape[2]
-    fig, axes = plt.subplots(m_count, n_count, figsize=(3.2 * n_count + 1, 2.4 * m_count + 0.6),
-                             squeeze=False, sharex=True)
-    for m in range(m_count):
-        for a in range(n_count):
-            ax = axes[m, a]
-            g = est.frf[sel, m, a]
-            if phase:
-                ax.plot(f[sel], np.degrees(np.angle(g)), color="C0", lw=0.8)
-                ax.set_ylim(-185, 185)
-                ax.set_yticks([-180, -90, 0, 90, 180])
-                if a == 0:
-                    ax.set_ylabel("deg", fontsize=7)
-                title = f"{name(names, m)} / {name(dnames, a)}"
-            else:
-                ax.semilogy(f[sel], np.abs(g), color="C0", lw=1)
-                ax2 = ax.twinx()
-                ax2.plot(f[sel], est.coherence[sel, m], color="C3", lw=0.8, alpha=0.7)
-                ax2.set_ylim(0, 1.05)
-                if a == n_count - 1:
-                    ax2.set_ylabel("coherence", color="C3", fontsize=7)
-                ax2.tick_params(labelsize=6, colors="C3")
-                title = f"{name(names, m)} / {name(dnames, a)}  [{unit(units, m)}/{unit(dunits, a)}]"
-            ax.axvspan(band[0], band[1], color="0.9", zorder=-1)
-            ax.set_title(title, fontsize=8)
-            ax.tick_params(labelsize=6)
-            if m == m_count - 1:
-                ax.set_xlabel("Hz", fontsize=7)
+    pairs, rows, cols = _frf_pairs(m_count, n_count)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols + 1, 2.4 * rows + 0.6), squeeze=False, sharex=True)
+    for ax in axes.flat[len(pairs):]:
+        ax.set_visible(False)
+    for i, (m, a) in enumerate(pairs):
+        ax = axes.flat[i]
+        g = est.frf[sel, m, a]
+        if phase:
+            ax.plot(f[sel], np.degrees(np.angle(g)), color="C0", lw=0.8)
+            ax.set_ylim(-185, 185)
+            ax.set_yticks([-180, -90, 0, 90, 180])
+            if i % cols == 0:
+                ax.set_ylabel("deg", fontsize=7)
+            title = f"{name(names, m)} / {name(dnames, a)}"
+        else:
+            ax.semilogy(f[sel], np.abs(g), color="C0", lw=1)
+            ax2 = ax.twinx()
+            ax2.plot(f[sel], est.coherence[sel, m], color="C3", lw=0.8, alpha=0.7)
+            ax2.set_ylim(0, 1.05)
+            if i % cols == cols - 1:
+                ax2.set_ylabel("coherence", color="C3", fontsize=7)
+            ax2.tick_params(labelsize=6, colors="C3")
+            title = f"{name(names, m)} / {name(dnames, a)}  [{unit(units, m)}/{unit(dunits, a)}]"
+        ax.axvspan(band[0], band[1], color="0.9", zorder=-1)
+        ax.set_title(title, fontsize=8)
+        ax.tick_params(labelsize=6)
+        if i >= len(pairs) - cols:
+            ax.set_xlabel("Hz", fontsize=7)
     what = "phase" if phase else "magnitude with coherence"
-    fig.suptitle(f"H1 FRF {what} ({est.averages} averages, {f[1] - f[0]:.3g} Hz lines)", fontsize=9)
-    fig.tight_layout()
+    which = "" if len(pairs) == m_count * n_count else ", diagonal"
+    fig.suptitle(f"H1 FRF {what} ({est.averages} averages, {f[1] - f[0]:.3g} Hz lines{which})", fontsize=9)
+    _grid(fig)
     return png(fig)
 
 
@@ -88,7 +151,7 @@ def convergence(ks: Sequence[int], errors: np.ndarray, names, tolerance_pct: flo
     ax.set_ylabel("relative RMS error, %")
     ax.set_xticks(list(ks))
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8 if errors.shape[1] <= 8 else 6, ncol=1 if errors.shape[1] <= 8 else 3)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return png(fig)
@@ -104,14 +167,14 @@ def target_vs_response(t: np.ndarray, r: np.ndarray, y: np.ndarray, names, units
     fig, axes = _channels_figure(r.shape[1])
     for c in range(r.shape[1]):
         ax = axes[c, 0]
-        ax.plot(t, r[:, c], color="k", lw=0.8, label="target")
-        ax.plot(t, y[:, c], color="C1", lw=0.7, alpha=0.85, label="response")
+        ax.plot(*envelope(t, r[:, c]), color="k", lw=0.8, label="target")
+        ax.plot(*envelope(t, y[:, c]), color="C1", lw=0.7, alpha=0.85, label="response")
         ax.set_ylabel(f"{name(names, c)} [{unit(units, c)}]", fontsize=8)
         ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("s")
     fig.suptitle(f"iteration {iteration}: target vs response", fontsize=9)
-    fig.tight_layout()
+    _grid(fig, hspace=0.35)
     return png(fig)
 
 
@@ -120,13 +183,13 @@ def error(t: np.ndarray, e: np.ndarray, names, units, rms_error_pct: Sequence[fl
     fig, axes = _channels_figure(e.shape[1])
     for c in range(e.shape[1]):
         ax = axes[c, 0]
-        ax.plot(t, e[:, c], color="C3", lw=0.7)
+        ax.plot(*envelope(t, e[:, c]), color="C3", lw=0.7)
         ax.set_ylabel(f"{name(names, c)} [{unit(units, c)}]", fontsize=8)
         ax.set_title(f"{name(names, c)}: error RMS {np.sqrt(np.mean(e[:, c] ** 2)):.4g} "
                      f"({rms_error_pct[c]:.3g} % of target RMS)", fontsize=8)
         ax.tick_params(labelsize=7)
     axes[-1, 0].set_xlabel("s")
-    fig.tight_layout()
+    _grid(fig, hspace=0.6)
     return png(fig)
 
 
@@ -147,7 +210,7 @@ def psd(r: np.ndarray, y: np.ndarray, fs: float, names, units) -> bytes:
         ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=7)
     axes[-1, 0].set_xlabel("Hz")
-    fig.tight_layout()
+    _grid(fig, hspace=0.6)
     return png(fig)
 
 
