@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
+import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -84,3 +87,53 @@ def ros():
         yield harness
     finally:
         harness.close()
+
+
+# -- separate processes over DDS --------------------------------------------------------------
+def executable(pkg: str, exe: str) -> str:
+    """``<prefix>/lib/<pkg>/<exe>`` found through the ament index (what ``ros2 run`` runs)."""
+    from ament_index_python.packages import get_package_prefix
+    return os.path.join(get_package_prefix(pkg), "lib", pkg, exe)
+
+
+def env(domain: int) -> dict[str, str]:
+    """The environment of a child process on its own ROS_DOMAIN_ID."""
+    out = dict(os.environ)
+    out["ROS_DOMAIN_ID"] = str(domain)
+    out["PYTHONUNBUFFERED"] = "1"
+    return out
+
+
+class Rig:
+    """rig_sim in its own process (and optionally its own namespace or network namespace)."""
+
+    def __init__(self, domain: int, *params: str, ns: str = "", netns: str = "") -> None:
+        cmd = [executable("rig_sim", "rig_sim"), "--ros-args", *[a for p in params for a in ("-p", p)]]
+        if ns:
+            cmd += ["-r", f"__ns:={ns}"]
+        if netns:
+            cmd = ["ip", "netns", "exec", netns, *cmd]
+        self.proc = subprocess.Popen(cmd, env=env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True)
+        self._reader.start()
+
+    def wait_ready(self, timeout: float = 60) -> None:
+        deadline = time.monotonic() + timeout
+        while not any("ready" in ln for ln in self.lines) and time.monotonic() < deadline:
+            assert self.proc.poll() is None, "".join(self.lines)
+            time.sleep(0.05)
+
+    def stop(self) -> str:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._reader.join(timeout=5)
+        return "".join(self.lines)
+
+

@@ -3,21 +3,15 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import time
 from pathlib import Path
 
 import pytest
 
-from conftest import next_domain_id
+from conftest import Rig, env as _env, executable, next_domain_id
 
 EXECUTABLES = [("ilc_drivefile", "iterate"), ("rig_sim", "rig_sim")]
-
-
-def executable(pkg: str, exe: str) -> str:
-    from ament_index_python.packages import get_package_prefix
-    return os.path.join(get_package_prefix(pkg), "lib", pkg, exe)
 
 
 @pytest.mark.parametrize("pkg,exe", EXECUTABLES)
@@ -30,40 +24,14 @@ def test_ros2_run_contract(pkg, exe):
     assert content is not None
 
 
-def _env(domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def _run_iterate(args: list[str], domain: int, timeout: float) -> subprocess.CompletedProcess:
     return subprocess.run([executable("ilc_drivefile", "iterate"), "--ros-args", *args], env=_env(domain),
                           capture_output=True, text=True, timeout=timeout)
 
 
-class RigProcess:
-    def __init__(self, domain: int, *params: str) -> None:
-        cmd = [executable("rig_sim", "rig_sim")]
-        if params:
-            cmd += ["--ros-args", *[a for p in params for a in ("-p", p)]]
-        self.proc = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True)
-
-    def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return self.proc.stdout.read()
-
-
 def test_iterate_against_rig_sim_in_another_process(tmp_path: Path):
     domain = next_domain_id()
-    rig = RigProcess(domain, "rig:=linear", "seed:=2")
+    rig = Rig(domain, "rig:=linear", "seed:=2")
     try:
         out = _run_iterate(["-p", f"output_dir:={tmp_path}", "-p", "identification_s:=32.0",
                             "-p", "gain:=1.0", "-p", "max_iterations:=4"], domain, timeout=180)
@@ -127,7 +95,7 @@ def test_target_with_wrong_sample_rate_or_channels_is_refused(tmp_path: Path):
     from ilc_drivefile.core.records import TimeHistory
 
     domain = next_domain_id()
-    rig = RigProcess(domain, "rig:=linear")
+    rig = Rig(domain, "rig:=linear")
     try:
         data = np.zeros((1024, 3))
         slow = tmp_path / "slow.csv"

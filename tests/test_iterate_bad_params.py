@@ -8,8 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import next_domain_id
-from test_executables import _env, executable
+from conftest import env as _env, executable, next_domain_id
 
 
 def _iterate(args: list[str], timeout: float = 60) -> subprocess.CompletedProcess:

@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import next_domain_id
-from test_executables import _env, executable
-from test_rig_interface import Rig, iterate
+from conftest import Rig, env as _env, executable, next_domain_id
+from test_rig_interface import iterate
 
 
 class Iterate:

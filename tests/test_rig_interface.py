@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import threading
 import time
@@ -14,41 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import next_domain_id
-from test_executables import _env, executable
-
-
-class Rig:
-    """rig_sim in its own process (and optionally its own namespace or network namespace)."""
-
-    def __init__(self, domain: int, *params: str, ns: str = "", netns: str = "") -> None:
-        cmd = [executable("rig_sim", "rig_sim"), "--ros-args", *[a for p in params for a in ("-p", p)]]
-        if ns:
-            cmd += ["-r", f"__ns:={ns}"]
-        if netns:
-            cmd = ["ip", "netns", "exec", netns, *cmd]
-        self.proc = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True)
-        self._reader.start()
-
-    def wait_ready(self, timeout: float = 60) -> None:
-        deadline = time.monotonic() + timeout
-        while not any("ready" in ln for ln in self.lines) and time.monotonic() < deadline:
-            assert self.proc.poll() is None, "".join(self.lines)
-            time.sleep(0.05)
-
-    def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._reader.join(timeout=5)
-        return "".join(self.lines)
+from conftest import Rig, env as _env, executable, next_domain_id
 
 
 def iterate(domain: int, tmp: Path, *params: str, netns: str = "", timeout: float = 240) -> subprocess.CompletedProcess:
