@@ -53,7 +53,8 @@ def test_rig_failure_keeps_completed_iterations():
             return super().play(drive)
 
     res = run_campaign(Tripping(), road_like_target(seconds=8.0),
-                       CampaignConfig(identification_s=16.0, identification_rms=[2000, 2000, 20], max_iterations=5))
+                       CampaignConfig(identification_s=16.0, identification_rms=[2000, 2000, 20], max_iterations=5,
+                                      tolerance_pct=1e-3))
     assert res.failed and "interlock" in res.stop_reason
     assert [r.iteration for r in res.iterations] == [0, 1]
 

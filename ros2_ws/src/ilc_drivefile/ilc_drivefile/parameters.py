@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Optional
 
-from .core.campaign import METHODS, QNILC_PRESETS, CampaignConfig, CampaignError
+from .core.campaign import DEFAULT_PRESET, METHODS, QNILC_PRESETS, CampaignConfig, CampaignError
 
 Check = Callable[[Any], Optional[str]]
 
@@ -77,7 +77,7 @@ PARAMETERS: tuple[Param, ...] = (
           _range(0.0, 1e6)),
     Param("channel_map", "", "target-to-rig channel mapping 'target=rig,...'; empty = match by name", _channel_map),
     Param("method", "qnilc", f"update method: {' or '.join(METHODS)}", _one_of(METHODS)),
-    Param("variant", "fast", f"QNILC preset: {', '.join(QNILC_PRESETS)}", _one_of(tuple(QNILC_PRESETS))),
+    Param("variant", DEFAULT_PRESET, f"QNILC preset: {', '.join(QNILC_PRESETS)}", _one_of(tuple(QNILC_PRESETS))),
     Param("gain", 0.5, "classical learning gain alpha (eq 3)", _range(0.0, 2.0, lo_open=True)),
     Param("max_iterations", 10, "iteration playouts after the initial one", _range(0, 1000)),
     Param("tolerance_pct", 1.0, "stop when every channel's relative RMS error (eq 39) is below this, %",

@@ -2,12 +2,14 @@
 
 The data flow of one campaign, module by module:
 
-* :mod:`.config` — :class:`CampaignConfig` (the defaults are ``iterate``'s: QNILC ``fast``),
+* :mod:`.config` — :class:`CampaignConfig` (the defaults are ``iterate``'s: QNILC ``local``),
   :class:`QnilcOptions` and the named :data:`QNILC_PRESETS`;
 * :mod:`.context` — the fixed frame: target with lead-in/out, drive taper, channel weights;
 * :mod:`.identify` — white-pink noise, H1 estimate, the record impedance (public: ``identify``);
 * :mod:`.strategy` — the update-strategy interface and the classical update (eq 3);
 * :mod:`.qnilc` — the QNILC update (eqs 19, 22-26) with its gain modes and estimating policies;
+* :mod:`.localgain` — hindsight gains per time window, applied to the error before Z (``local``);
+* :mod:`.secant` — the multisecant step over the recent playouts (``secant``);
 * :mod:`.state` — the one explicit campaign state and its checkpoint file;
 * :mod:`.playouts` — playing a drive on a rig and checking the response;
 * :mod:`.results` — playouts, iteration records, the result and the observer hooks;

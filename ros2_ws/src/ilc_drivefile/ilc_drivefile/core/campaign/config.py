@@ -1,6 +1,6 @@
 """What a campaign is asked to do: CampaignConfig, the QNILC options and the named presets.
 
-``CampaignConfig()`` is what ``iterate`` does by default: QNILC with the ``fast`` preset.
+``CampaignConfig()`` is what ``iterate`` does by default: QNILC with the ``local`` preset.
 Every value is checked when the config is made (:class:`CampaignError`, one line naming the
 field), so a bad configuration is refused before anything is played.
 """
@@ -26,11 +26,14 @@ class StepMode(str, Enum):
 
 
 class GainMode(str, Enum):
-    """How many learning gains a QNILC step has: one (the paper), one per band, one per channel."""
+    """How many learning gains a QNILC step has: one (the paper), one per band, one per channel,
+    or ``local``: one per response channel and time window, applied to the error before Z
+    (:mod:`.localgain`)."""
 
     GLOBAL = "global"
     BAND = "band"
     CHANNEL = "channel"
+    LOCAL = "local"
 
 
 class Estimating(str, Enum):
@@ -113,6 +116,21 @@ class QnilcOptions:
         The initial 10 % playout is the first estimating playout (along Z r from rest).
     second_secant : bool
         The estimating pair updates the impedance too.
+    gain_window_s : float
+        ``gain_mode=local``: spacing of the gain windows' centres is half of this, s.
+    local_per_channel : bool
+        ``gain_mode=local``: a gain per response channel and window instead of one per window
+        (measured: a trap on coupled rigs, see :mod:`.localgain`).
+    backtrack : bool
+        After a rejected step that its own hindsight gain could not rescue, halve the step along
+        the same direction (Armijo-style backtracking) instead of stopping; stop only when a
+        step halved ``max_halvings`` times still increases the error (no descent along Z e).
+    max_halvings : int
+        ``backtrack``: how often a step may be halved.
+    secant_memory : int
+        > 0: the multisecant step (:mod:`.secant`) over the last this many playout pairs.
+    secant_ridge : float
+        Ridge weight of the multisecant least squares, relative to the mean pair energy.
     """
 
     step: float = 0.1
@@ -128,6 +146,12 @@ class QnilcOptions:
     adaptive_tolerance: float = 0.25
     initial_estimate: bool = False
     second_secant: bool = False
+    gain_window_s: float = 2.0
+    local_per_channel: bool = False
+    backtrack: bool = False
+    max_halvings: int = 4
+    secant_memory: int = 0
+    secant_ridge: float = 1e-2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "step_mode", _enum(StepMode, "step_mode", self.step_mode))
@@ -141,6 +165,12 @@ class QnilcOptions:
         _check("broyden_trust", self.broyden_trust > 0, self.broyden_trust)
         _check("adaptive_tolerance", _finite(self.adaptive_tolerance) and self.adaptive_tolerance > 0,
                self.adaptive_tolerance)
+        _check("gain_window_s", _finite(self.gain_window_s) and self.gain_window_s > 0, self.gain_window_s)
+        _check("max_halvings", isinstance(self.max_halvings, (int, np.integer)) and 0 <= self.max_halvings <= 20,
+               self.max_halvings)
+        _check("secant_memory", isinstance(self.secant_memory, (int, np.integer)) and 0 <= self.secant_memory <= 32,
+               self.secant_memory)
+        _check("secant_ridge", _finite(self.secant_ridge) and self.secant_ridge > 0, self.secant_ridge)
         bands = self.gain_bands
         _check("gain_bands", len(bands) >= 2 and all(map(_finite, bands)) and all(np.diff(bands) > 0), bands)
 
@@ -156,7 +186,10 @@ class QnilcOptions:
 _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, broyden_trust=0.25)
 
 #: Named QNILC presets, measured by scripts/benchmark_convergence (README: "Classical ILC and
-#: QNILC: measured"). ``paper`` is the method as printed; ``fast`` is the default.
+#: QNILC: measured"). ``paper`` is the method as printed; ``local`` is the default: the ``fast``
+#: schedule (no estimating playouts) with one hindsight gain per 1 s-spaced time window
+#: (:mod:`.localgain`) and backtracking after a rejected step; ``secant`` is the multisecant
+#: step (:mod:`.secant`), kept as an option.
 QNILC_PRESETS: dict[str, QnilcOptions] = {
     "paper": QnilcOptions(),
     "safe": _SAFE,
@@ -166,8 +199,12 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
     "adaptive": replace(_SAFE, estimating=Estimating.ADAPTIVE),
     "fast": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT),
     "fast-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND),
+    "secant": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, secant_memory=3,
+                      backtrack=True),
+    "local": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.LOCAL,
+                     backtrack=True),
 }
-DEFAULT_PRESET = "fast"
+DEFAULT_PRESET = "local"
 
 
 @dataclass(frozen=True)
@@ -181,7 +218,7 @@ class CampaignConfig:
     gain : float
         Classical learning gain alpha (eq 3).
     qnilc : QnilcOptions
-        The QNILC options; :data:`QNILC_PRESETS` holds the named ones (default ``fast``).
+        The QNILC options; :data:`QNILC_PRESETS` holds the named ones (default ``local``).
     max_iterations : int
         Iteration playouts after the initial one (k = 1 .. max_iterations).
     tolerance_pct : float

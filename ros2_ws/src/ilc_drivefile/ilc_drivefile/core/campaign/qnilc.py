@@ -22,6 +22,7 @@ import numpy as np
 from ..ilc import apply_gains, band_lines, gains_from_pair, search_direction
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .context import CampaignContext
+from .localgain import LocalGainRule
 from .state import CampaignState
 from .strategy import Outcome, PlayoutRequest, scaled_request
 
@@ -47,6 +48,10 @@ class GainRule:
         """The drive step alpha d."""
         return apply_gains(direction, gains, mode=self.mode.value, band_index=self.band_index)
 
+    def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
+        """The drive step of ``gains`` along ``direction`` (d = Z e here: the impedance is not needed)."""
+        return self.apply(direction, gains)
+
 
 class QnilcStrategy:
     """The QNILC update with the options of :class:`~.config.QnilcOptions` (see the module docstring)."""
@@ -55,7 +60,11 @@ class QnilcStrategy:
 
     def __init__(self, options: QnilcOptions, ctx: CampaignContext) -> None:
         self.opt = options
-        self.rule = GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain)
+        self.local = options.gain_mode is GainMode.LOCAL
+        self.rule: GainRule | LocalGainRule = (
+            LocalGainRule(ctx, options.gain_window_s, options.max_gain, per_channel=options.local_per_channel)
+            if self.local
+            else GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain))
 
     # -- helpers ---------------------------------------------------------------------------
     def _broyden(self, state: CampaignState, drive_step: np.ndarray, response_step: np.ndarray) -> None:
@@ -67,7 +76,15 @@ class QnilcStrategy:
     def _step_request(self, state: CampaignState) -> PlayoutRequest:
         mem = state.memory
         assert state.drive is not None and mem.direction is not None and mem.gains is not None
-        return PlayoutRequest("iteration", state.iteration + 1, state.drive + self.rule.apply(mem.direction, mem.gains))
+        return PlayoutRequest("iteration", state.iteration + 1,
+                              state.drive + self.rule.step(state.impedance, mem.direction, mem.gains))
+
+    def _direction(self, ctx: CampaignContext, state: CampaignState, error: np.ndarray) -> np.ndarray:
+        """What a step's gains multiply: d = Z e (eqs 13-14), tapered; for local gains e itself."""
+        if self.local:
+            return error
+        assert state.impedance is not None
+        return search_direction(state.impedance, error) * ctx.taper[:, None]
 
     # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
@@ -81,7 +98,7 @@ class QnilcStrategy:
         if not self.opt.initial_estimate or not from_rest:
             return
         level = ctx.config.initial_level
-        d0 = search_direction(state.impedance, ctx.target_ext) * ctx.taper[:, None]
+        d0 = self._direction(ctx, state, ctx.target_ext)
         alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]))
         self._broyden(state, state.drive, state.response)
         mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, np.maximum(alpha - level, 0.0), alpha
@@ -108,12 +125,12 @@ class QnilcStrategy:
         if mem.pending == "begin":                        # gains measured by the estimating playout
             return self._begin_step(state)
         mem.err_old = ctx.total_error(state.response)
-        mem.attempts = 0
+        mem.attempts = mem.halvings = 0
         if mem.plan_direction is not None:
             mem.direction, mem.gains, mem.equiv = mem.plan_direction, mem.plan_gains, mem.plan_equiv
             mem.plan_direction = mem.plan_gains = mem.plan_equiv = None
         else:
-            mem.direction = search_direction(state.impedance, ctx.error(state.response)) * ctx.taper[:, None]
+            mem.direction = self._direction(ctx, state, ctx.error(state.response))
             if mem.prior is None:
                 lam = self.opt.step
                 if self.opt.step_mode is StepMode.ERROR_SCALED:
@@ -162,13 +179,7 @@ class QnilcStrategy:
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
         self._broyden(state, request.drive - state.drive, dy)   # eq 19: learn from every step played
         if not accepted:
-            # replay along the same direction with the gains the rejected playout measured
-            if not np.any(hindsight > 0) or mem.attempts >= MAX_PLAYS_PER_STEP:
-                mem.pending = ""
-                state.finish("safeguard: the rejected steps all increased the error")
-            else:
-                mem.equiv = mem.equiv * hindsight / np.where(mem.gains > 0, mem.gains, 1.0)
-                mem.gains = hindsight
+            self._after_rejection(state, hindsight)
             return Outcome("rejected")
         gain = float(np.mean(mem.equiv))
         ratio = hindsight / np.where(mem.gains > 0, mem.gains, np.inf)
@@ -180,4 +191,34 @@ class QnilcStrategy:
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
 
+    def _after_rejection(self, state: CampaignState, hindsight: np.ndarray) -> None:
+        """The safeguard rejected a step: replay it with the gains it measured, or backtrack.
+
+        The first replay plays the hindsight gains of the rejected playout (eq 26 on the played
+        pair). Without ``backtrack`` the campaign stops after three plays; with it, a further
+        rejection halves the step along the same direction (Armijo backtracking on the total
+        error), and only a step halved ``max_halvings`` times that still increases the error
+        ends the campaign: along Z e no descent is measurable.
+        """
+        mem = state.memory
+        assert mem.gains is not None and mem.equiv is not None
+        usable = bool(np.any(hindsight > 0))
+        if usable and mem.attempts == 1:
+            mem.equiv = mem.equiv * hindsight / np.where(mem.gains > 0, mem.gains, 1.0)
+            mem.gains = hindsight
+            return
+        if not self.opt.backtrack:
+            if not usable or mem.attempts >= MAX_PLAYS_PER_STEP:
+                mem.pending = ""
+                state.finish("safeguard: the rejected steps all increased the error")
+            else:
+                mem.equiv = mem.equiv * hindsight / np.where(mem.gains > 0, mem.gains, 1.0)
+                mem.gains = hindsight
+            return
+        if mem.halvings >= self.opt.max_halvings:
+            mem.pending = ""
+            state.finish(f"no descent: the step along Z e, halved {mem.halvings} times, still increased the error")
+            return
+        mem.halvings += 1
+        mem.gains, mem.equiv = 0.5 * mem.gains, 0.5 * mem.equiv
 

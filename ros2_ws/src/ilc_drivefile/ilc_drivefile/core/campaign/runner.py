@@ -22,6 +22,7 @@ from .identify import (campaign_impedance, check_noise_within_limits, drive_chan
 from .limits import LimitGuard, LimitScale
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
+from .secant import SecantStrategy
 from .results import CampaignResult, Failure, IterationRecord, Observer, Observers, Playout
 from .state import CampaignState
 from .strategy import ClassicalStrategy, PlayoutRequest, UpdateStrategy
@@ -35,6 +36,8 @@ def make_strategy(config: CampaignConfig, ctx: CampaignContext) -> UpdateStrateg
     """The update strategy of ``config.method``."""
     if config.method == "classical":
         return ClassicalStrategy(config.gain)
+    if config.qnilc.secant_memory > 0:
+        return SecantStrategy(config.qnilc, ctx)
     return QnilcStrategy(config.qnilc, ctx)
 
 
@@ -291,7 +294,7 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
     target : ndarray
         The target section, samples x response channels.
     config : CampaignConfig
-        Default ``CampaignConfig()`` (QNILC ``fast``, as ``iterate``).
+        Default ``CampaignConfig()`` (QNILC ``local``, as ``iterate``).
     observer : Observer
         Hooks called as the campaign goes (playouts, identification, iterations, checkpoints).
     estimate : FrfEstimate

@@ -44,11 +44,15 @@ class StrategyMemory:
     lam: float = 0.0                           # estimating step in flight
     err_old: float = 0.0                       # total error before the step
     attempts: int = 0                          # plays of the current step so far
+    halvings: int = 0                          # times the current step was halved (backtracking)
     plan_direction: Optional[np.ndarray] = None  # a step planned without an estimating playout
     plan_gains: Optional[np.ndarray] = None
     plan_equiv: Optional[np.ndarray] = None
     prior: Optional[np.ndarray] = None         # gains for the next direction (hindsight)
     e0_total: float = 0.0                      # total error of the initial playout
+    sec_s: Optional[np.ndarray] = None         # multisecant pairs about u_k: drive changes (m x samples x N)
+    sec_dy: Optional[np.ndarray] = None        # and their response changes (m x samples x M)
+    coef: Optional[np.ndarray] = None          # the secant coefficients of the step in progress
 
 
 @dataclass
