@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Optional
 
-from .core.campaign import DEFAULT_PRESET, METHODS, QNILC_PRESETS, CampaignConfig, CampaignError
+from .core.campaign import DEFAULT_PRESET, METHODS, QNILC_PRESETS, CampaignConfig, CampaignError, SignOff
 
 Check = Callable[[Any], Optional[str]]
 
@@ -70,6 +70,21 @@ def _channel_map(v: Any) -> Optional[str]:
     return None
 
 
+def _each(v: list, lo: float, hi: float) -> Optional[str]:
+    bad = [x for x in v if not lo < x <= hi]
+    return None if not bad else f"every value must be in ({lo:g}, {hi:g}], got {_plain(bad[0])}"
+
+
+def _ratio_band(v: list) -> Optional[str]:
+    if len(v) == 0:
+        return None
+    if len(v) != 2:
+        return f"expected [lo, hi] or [], got {len(v)} values"
+    if not 0 < v[0] <= 1.0 <= v[1]:
+        return f"expected 0 < lo <= 1 <= hi, got [{v[0]:g}, {v[1]:g}]"
+    return None
+
+
 #: the parameter table; the README's table of ``iterate`` parameters states the same
 PARAMETERS: tuple[Param, ...] = (
     Param("target_file", "", "target time history (.rsp/.tim/.drv RPC III or .csv); empty = the embedded default"),
@@ -101,6 +116,12 @@ PARAMETERS: tuple[Param, ...] = (
     Param("response_timeout_s", 60.0, "how long to wait for a response beyond the drive's own duration, s",
           _range(0.0, 86400.0, lo_open=True)),
     Param("save_iteration_drives", False, "also write every iteration's drive into the run directory"),
+    Param("channel_tolerance_pct", [], "eq 39 tolerance per channel, % (target channel order); empty = "
+          "tolerance_pct for every channel", lambda v: _each(v, 0.0, 100.0)),
+    Param("damage_ratio_band", [], "sign-off band [lo, hi] of the rainflow pseudo-damage ratio response/target "
+          "per channel (slope 5); empty = not a criterion", lambda v: _ratio_band(v)),
+    Param("peak_ratio_band", [], "sign-off band [lo, hi] of max|response| / max|target| per channel; empty = "
+          "not a criterion", lambda v: _ratio_band(v)),
 )
 PARAMETER_TABLE: dict[str, Param] = {p.name: p for p in PARAMETERS}
 
@@ -139,6 +160,8 @@ def convert(param: Param, value: Any) -> Any:
         if isinstance(value, bool):
             return value
         raise ParameterError(name, f"must be true or false, got {value!r}")
+    if kind is list:
+        return _float_list(name, value)
     if kind is str:
         if isinstance(value, (str, int, float)) and not isinstance(value, bool):
             return str(value)
@@ -152,6 +175,20 @@ def convert(param: Param, value: Any) -> Any:
             raise ParameterError(name, f"must be an integer, got {_plain(value)}")
         return int(value)
     return float(value)
+
+
+def _float_list(name: str, value: Any) -> list[float]:
+    """A list of finite numbers (a ROS double or integer array, a list, a tuple) as floats."""
+    if isinstance(value, (str, bytes, bool)) or not hasattr(value, "__len__"):
+        raise ParameterError(name, f"must be a list of numbers, got {value!r}")
+    out = []
+    for x in value:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise ParameterError(name, f"must be a list of numbers, got {list(value)!r}")
+        if not math.isfinite(x):
+            raise ParameterError(name, f"must be finite numbers, got {_plain(float(x))}")
+        out.append(float(x))
+    return out
 
 
 def settings_from_values(values: dict[str, Any]) -> IterateSettings:
@@ -174,7 +211,10 @@ def settings_from_values(values: dict[str, Any]) -> IterateSettings:
             method=v["method"], gain=v["gain"], qnilc=replace(qnilc, step=v["step"]),
             max_iterations=v["max_iterations"], tolerance_pct=v["tolerance_pct"], initial_level=v["initial_level"],
             band=(v["band_low_hz"], v["band_high_hz"]), identification_s=v["identification_s"],
-            identification_level=v["identification_level"], nfft=v["nfft"], seed=v["seed"])
+            identification_level=v["identification_level"], nfft=v["nfft"], seed=v["seed"],
+            signoff=SignOff(channel_tolerance_pct=tuple(v["channel_tolerance_pct"]),
+                            damage_ratio_band=tuple(v["damage_ratio_band"]) or None,
+                            peak_ratio_band=tuple(v["peak_ratio_band"]) or None))
     except CampaignError as exc:   # a combination the table's checks do not see
         raise ParameterError(str(exc).split(":", 1)[0], str(exc).split(":", 1)[-1].strip()) from None
     return IterateSettings(config=config, target_file=v["target_file"], sample_rate=v["sample_rate"],

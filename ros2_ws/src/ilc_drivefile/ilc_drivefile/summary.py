@@ -55,9 +55,11 @@ def summary_dict(result: CampaignResult, *, rig: str, channel_names: list[str], 
                      "total_with_identification": result.total_playouts + counts["identification"]},
         "iterations": [
             {"k": r.iteration, "rms_error_pct": list(r.rms_error_pct), "max_rms_error_pct": r.max_rms_error_pct,
-             "gain": r.gain, "accepted": r.accepted, "playouts_total": r.playouts_total}
+             "gain": r.gain, "accepted": r.accepted, "playouts_total": r.playouts_total, "signoff": r.signoff}
             for r in result.iterations
         ],
+        "signoff": {"criteria": cfg.signoff.as_dict(),
+                    "held": result.iterations[-1].signoff if result.iterations else None},
         "parameters": parameters,
     }
     if extra:

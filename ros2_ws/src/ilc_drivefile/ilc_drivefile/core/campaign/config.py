@@ -13,6 +13,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from .signoff import SignOff, SignOffError
+
 
 class CampaignError(ValueError):
     """A campaign cannot start: bad configuration or target (one line naming the field)."""
@@ -237,6 +239,9 @@ class CampaignConfig:
         Tapered lead-in and lead-out of every drive, s.
     seed : int
         Seed of the identification noise.
+    signoff : SignOff
+        Further sign-off criteria (per-channel tolerances, damage and peak ratio bands); the
+        campaign stops when all of them and ``tolerance_pct`` hold (:mod:`.signoff`).
     """
 
     method: str = "qnilc"
@@ -254,8 +259,16 @@ class CampaignConfig:
     rcond: float = 1e-3
     lead_s: float = 1.0
     seed: int = 0
+    signoff: SignOff = field(default_factory=SignOff)
 
     def __post_init__(self) -> None:
+        if isinstance(self.signoff, dict):
+            try:
+                object.__setattr__(self, "signoff", SignOff.from_dict(self.signoff))
+            except (SignOffError, TypeError) as exc:
+                raise CampaignError(str(exc)) from None
+        if not isinstance(self.signoff, SignOff):
+            raise CampaignError(f"signoff: expected SignOff, got {type(self.signoff).__name__}")
         if self.method not in METHODS:
             raise CampaignError(f"method: must be one of {', '.join(METHODS)}, got {_plain(self.method)}")
         if not isinstance(self.qnilc, QnilcOptions):
@@ -294,7 +307,7 @@ class CampaignConfig:
         out: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, QnilcOptions):
+            if isinstance(v, (QnilcOptions, SignOff)):
                 v = v.as_dict()
             elif isinstance(v, tuple):
                 v = list(v)

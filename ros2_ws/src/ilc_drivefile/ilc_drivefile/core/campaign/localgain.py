@@ -18,8 +18,12 @@ and the gain that step should have had is g_cj beta_cj (the hindsight gain, per 
 one window and all channels tied this is exactly eq 26 on the played pair. Windows are the
 hat functions of a linear interpolation between centres ``window_s / 2`` apart (a partition
 of unity, so g(t) is the piecewise-linear interpolation of the window gains); a window with
-little response change is shrunk towards its channel's gain (ridge weight ``shrink`` times
-the channel's mean window energy), a channel with none towards the global gain.
+almost no response change (the lead-in and lead-out) is shrunk towards the record's gain by a
+light ridge (``shrink`` = 1 % of the mean window energy: a guard, not a prior — the measured
+campaigns do not change between 1 % and 100 %), a channel with none towards the global gain.
+One gain per window is shared by all channels (the default); a gain per channel and window
+(``per_channel``) measured worse: on a coupled rig a channel's response change is dominated by
+the other drives' coupling, its hindsight gain collapses and the channel stalls.
 """
 from __future__ import annotations
 
@@ -36,7 +40,7 @@ class LocalGainRule:
     e_k the step corrects (the model is asked for g e), not the drive direction Z e.
     """
 
-    def __init__(self, ctx: CampaignContext, window_s: float, max_gain: float, shrink: float = 0.25,
+    def __init__(self, ctx: CampaignContext, window_s: float, max_gain: float, shrink: float = 0.01,
                  per_channel: bool = True) -> None:
         n = ctx.num_samples
         self.hop = max(1.0, 0.5 * window_s * ctx.sample_rate)          # samples between window centres

@@ -54,6 +54,7 @@ class IterationRecord:
     playouts: dict[str, int]
     drive: Optional[np.ndarray] = None
     response: Optional[np.ndarray] = None
+    signoff: Optional[dict[str, Any]] = None     # what every sign-off criterion gave (.signoff.evaluate)
 
     @property
     def max_rms_error_pct(self) -> float:
@@ -99,9 +100,11 @@ class CampaignResult:
 
     @property
     def converged_at(self) -> Optional[int]:
-        """The first iteration k whose every channel was below the tolerance, or None."""
+        """The first iteration k where every sign-off criterion held (every channel below its
+        tolerance, and the damage and peak bands if set), or None."""
         tol = self.config.tolerance_pct
-        return next((r.iteration for r in self.iterations if bool(np.all(r.rms_error_pct < tol))), None)
+        return next((r.iteration for r in self.iterations
+                     if (r.signoff["held"] if r.signoff is not None else bool(np.all(r.rms_error_pct < tol)))), None)
 
 
 class Observer:

@@ -22,8 +22,9 @@ from .identify import (campaign_impedance, check_noise_within_limits, drive_chan
 from .limits import LimitGuard, LimitScale
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
-from .secant import SecantStrategy
 from .results import CampaignResult, Failure, IterationRecord, Observer, Observers, Playout
+from .secant import SecantStrategy
+from .signoff import SignOffError, evaluate
 from .state import CampaignState
 from .strategy import ClassicalStrategy, PlayoutRequest, UpdateStrategy
 
@@ -56,6 +57,10 @@ class CampaignRunner:
         self.cfg = config
         self.rig = rig
         self.ctx = make_context(target, config, rig.sample_rate)
+        try:
+            config.signoff.tolerances(config.tolerance_pct, self.ctx.target.shape[1])
+        except SignOffError as exc:
+            raise CampaignError(str(exc)) from None
         self.obs: Observer = Observer()
         self.port = RigPort(rig, self.obs)
         self.keep_histories = keep_histories
@@ -85,7 +90,7 @@ class CampaignRunner:
         for h in st.history:
             self.result.iterations.append(IterationRecord(
                 iteration=int(h["k"]), rms_error_pct=np.asarray(h["rms_error_pct"], dtype=np.float64),
-                gain=float(h["gain"]), accepted=True, playouts=dict(h["playouts"])))
+                gain=float(h["gain"]), accepted=True, playouts=dict(h["playouts"]), signoff=h.get("signoff")))
         if self.result.iterations and st.drive is not None and st.response is not None:
             self.result.iterations[-1].drive = st.drive
             self.result.iterations[-1].response = st.response[self.ctx.section]
@@ -179,12 +184,13 @@ class CampaignRunner:
         st, ctx = self.state, self.ctx
         assert st.drive is not None and st.response is not None
         err = ctx.rms_error_pct(st.response)
-        converged = bool(np.all(err < self.cfg.tolerance_pct))
+        signoff = evaluate(self.cfg.signoff, self.cfg.tolerance_pct, ctx.target, st.response[ctx.section], err)
+        converged = signoff["held"]
         st.converged = converged
         st.history.append({"k": int(k), "rms_error_pct": [float(v) for v in err], "gain": float(gain),
-                           "playouts": dict(st.playouts)})
+                           "playouts": dict(st.playouts), "signoff": signoff})
         rec = IterationRecord(iteration=k, rms_error_pct=err, gain=float(gain), accepted=True, playouts=dict(st.playouts),
-                              drive=st.drive, response=st.response[ctx.section])
+                              drive=st.drive, response=st.response[ctx.section], signoff=signoff)
         if self.result.iterations and not self.keep_histories:
             prev = self.result.iterations[-1]
             prev.drive = prev.response = None   # memory stays flat over iterations

@@ -1,0 +1,159 @@
+"""The default method's fallbacks: after a rejected step it still descends; backtracking halves
+the step and stops only when no descent exists; the paper's preset as printed on a linear rig;
+the local gains are eq 26 when there is one window; the rig zoo builds."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import road_like_target
+from ilc_drivefile.core.campaign import DEFAULT_PRESET, QNILC_PRESETS, CampaignConfig, Observer, run_campaign
+from ilc_drivefile.core.campaign.context import make_context
+from ilc_drivefile.core.campaign.localgain import LocalGainRule
+from ilc_drivefile.core.ilc import optimal_gain
+from rig_sim.core.published import benign_linear_rig
+from rig_sim.core.zoo import ZOO, ZOO_DOC, ZOO_NAMES, make_zoo_rig, zoo_target
+
+
+def _small(**kw) -> CampaignConfig:
+    return CampaignConfig(**{"identification_s": 16.0, "nfft": 256, **kw})
+
+
+def _totals(target, res):
+    w = 1.0 / np.sqrt(np.mean(target ** 2, axis=0))
+    return [float(np.sum(((target - r.response) * w) ** 2)) for r in res.iterations]
+
+
+class MisleadingInitial:
+    """A noise-free linear rig whose transducers read 40 % of the truth during the initial
+    playout only: the gain the default takes from it is 2.5 times too high, so the first full
+    step overshoots (misleading estimates, as a drifting calibration gives)."""
+
+    def __init__(self) -> None:
+        self.inner = benign_linear_rig(noise_pct=0.0)
+        self.sample_rate = self.inner.sample_rate
+        self.drive_limits = self.inner.drive_limits
+
+    def play(self, drive, purpose="", iteration=-1):
+        y = self.inner.play(drive)
+        return 0.4 * y if purpose == "initial" else y
+
+
+def test_the_default_descends_after_a_rejected_step_on_a_plant_where_a_full_step_overshoots():
+    target = road_like_target(seconds=8.0)
+    rig = MisleadingInitial()
+    res = run_campaign(rig, target, _small(max_iterations=6), keep_histories=True)
+    assert res.playouts["rejected"] >= 1                       # the full step did overshoot
+    assert res.iterations[1].playouts["rejected"] >= 1         # ... the first one, and was replayed
+    w = 1.0 / np.sqrt(np.mean(target ** 2, axis=0))
+    true0 = float(np.sum(((target - rig.inner.play(res.iterations[0].drive)[rig_section(res)]) * w) ** 2))
+    totals = [true0] + _totals(target, res)[1:]
+    assert all(b < a for a, b in zip(totals, totals[1:])), totals
+    assert res.converged, res.stop_reason
+
+
+def rig_section(res) -> slice:
+    lead = int(round(res.config.lead_s * res.sample_rate))
+    return slice(lead, res.iterations[0].drive.shape[0] - lead)
+
+
+class Reversing:
+    """A rig that answers the initial playout truly and every later drive change the wrong way:
+    y = y0 - 2 (G u - G u0). No step along Z e can descend."""
+
+    def __init__(self) -> None:
+        self.inner = benign_linear_rig(noise_pct=0.0)
+        self.sample_rate = self.inner.sample_rate
+        self.drive_limits = self.inner.drive_limits
+        self.u0 = self.y0 = None
+
+    def play(self, drive, purpose="", iteration=-1):
+        y = self.inner.play(drive)
+        if purpose == "initial":
+            self.u0, self.y0 = drive, y
+        if purpose in ("iteration", "estimating"):
+            return self.y0 - 2.0 * (y - self.y0)
+        return y
+
+
+class Steps(Observer):
+    def __init__(self) -> None:
+        self.drives = []
+
+    def playout_started(self, purpose, iteration, drive):
+        if purpose == "iteration":
+            self.drives.append(drive)
+
+
+def test_backtracking_halves_the_step_and_stops_only_when_no_descent_exists():
+    rig, steps = Reversing(), Steps()
+    opt = QNILC_PRESETS[DEFAULT_PRESET]
+    res = run_campaign(rig, road_like_target(seconds=6.0), _small(max_iterations=10), steps)
+    assert res.stop_reason.startswith("no descent"), res.stop_reason
+    assert res.playouts["rejected"] == 1 + opt.max_halvings    # the first play, then every halving
+    assert [r.iteration for r in res.iterations] == [0]
+    size = [float(np.linalg.norm(d - rig.u0)) for d in steps.drives]
+    np.testing.assert_allclose(np.array(size[1:]) / np.array(size[:-1]), 0.5, rtol=1e-9)
+
+
+def test_without_backtracking_the_safeguard_stops_after_three_plays():
+    res = run_campaign(Reversing(), road_like_target(seconds=6.0),
+                       _small(max_iterations=10, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], backtrack=False)))
+    assert res.stop_reason.startswith("safeguard")
+    assert res.playouts["rejected"] == 1                      # no usable hindsight gain: it stops at once
+
+
+def test_the_paper_preset_reaches_one_percent_within_five_iterations_on_a_noise_free_linear_rig():
+    target = road_like_target(seconds=8.0)
+    res = run_campaign(benign_linear_rig(noise_pct=0.0), target,
+                       _small(qnilc=QNILC_PRESETS["paper"], max_iterations=5))
+    assert QNILC_PRESETS["paper"].step == 0.1 and QNILC_PRESETS["paper"].gain_mode.value == "global"
+    assert res.converged and res.converged_at <= 5, [r.max_rms_error_pct for r in res.iterations]
+    assert res.playouts["estimating"] == res.converged_at     # an estimating playout before every step
+
+
+def test_local_gains_with_one_window_are_the_gain_of_eq_26():
+    target = road_like_target(seconds=6.0)
+    ctx = make_context(target, CampaignConfig(), 256.0)
+    rule = LocalGainRule(ctx, window_s=1e6, max_gain=10.0, per_channel=False)
+    rng = np.random.default_rng(3)
+    e = ctx.target_ext + rng.standard_normal(ctx.target_ext.shape) * 50.0
+    dy = 0.6 * e + rng.standard_normal(e.shape) * 100.0
+    g = rule.measure(e, dy, np.array([0.8]))
+    expected = optimal_gain(e, dy, 0.8, ctx.weights)
+    assert rule.shape()[1] == 2                               # two hats cover the record: one gain field
+    np.testing.assert_allclose(g, expected, rtol=0.05)
+    np.testing.assert_allclose(rule.signal(g), expected, rtol=0.05)
+
+
+def test_local_gains_follow_a_gain_that_changes_along_the_record():
+    target = road_like_target(seconds=12.0)
+    ctx = make_context(target, CampaignConfig(), 256.0)
+    e = ctx.target_ext
+    k = np.where(np.arange(e.shape[0]) < e.shape[0] // 2, 0.5, 2.0)    # the rig's local gain
+    exact = LocalGainRule(ctx, window_s=2.0, max_gain=10.0, shrink=0.0)
+    g = exact.measure(e, k[:, None] * e, np.array([1.0]))
+    mid = exact.windows // 2
+    assert np.all(np.abs(g[:, 2:mid - 2] - 2.0) < 0.05)       # where the rig answers at half, twice the gain
+    assert np.all(np.abs(g[:, mid + 2:-3] - 0.5) < 0.05)
+    shrunk = LocalGainRule(ctx, window_s=2.0, max_gain=10.0).measure(e, k[:, None] * e, np.array([1.0]))
+    assert shrunk[:, 2:mid - 2].min() > 1.8 and shrunk[:, mid + 2:-3].max() < 0.52   # the default ridge keeps the shape
+
+
+@pytest.mark.parametrize("name", ZOO_NAMES)
+def test_every_zoo_rig_builds_with_its_target(name):
+    rig = make_zoo_rig(name, seed=1, noise_pct=0.0)
+    target = zoo_target(name)
+    assert rig.sample_rate == 256.0 and len(rig.drive_channels) == 3 and target.shape[1] == 3
+    assert name in ZOO_DOC
+    y = rig.play(np.zeros((512, 3)))
+    assert y.shape == (512, 3) and np.allclose(y, 0.0, atol=1e-6)   # noise off: at rest, no response
+
+
+def test_reserved_and_unknown_zoo_names_are_refused_in_one_line():
+    assert ZOO["full-vehicle"] is None
+    for name in ("full-vehicle", "nope"):
+        with pytest.raises(ValueError, match=name):
+            make_zoo_rig(name)
