@@ -8,10 +8,14 @@ One step from the accepted iteration (u_k, y_k):
    last step measured in hindsight (``estimating`` adaptive/hindsight);
 3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
    the total error is rejected (counted ``rejected``), Z learns from it, and it is replayed
-   with the gain the rejected playout itself measured (at most three plays);
+   with the gain the rejected playout itself measured (at most three plays); with
+   ``backtrack`` a further rejection halves the step along the same direction, and only a
+   step halved ``max_halvings`` times that still increases the error ends the campaign
+   ("no descent");
 4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19).
 
-The gain modes (one gain, per band, per channel) are the :class:`GainRule` below.
+The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
+(a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`.
 """
 from __future__ import annotations
 

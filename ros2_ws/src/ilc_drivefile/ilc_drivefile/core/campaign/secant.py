@@ -82,7 +82,6 @@ class SecantStrategy(QnilcStrategy):
 
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
         super().start(ctx, state, from_rest)
-        mem = state.memory
         if from_rest and self.memory_size > 0:
             assert state.drive is not None and state.response is not None
             self._push(state, -state.drive, -state.response)     # the pair rest -> u0, about u0
