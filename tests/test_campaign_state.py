@@ -47,7 +47,7 @@ class Checkpoints(Observer):
 
 
 @pytest.mark.parametrize("method,preset", [("classical", None), ("qnilc", "fast"), ("qnilc", "paper"), ("qnilc", "local"),
-                                           ("qnilc", "secant"),
+                                           ("qnilc", "secant"), ("qnilc", "complex-band"),
                                            ("qnilc", "adaptive")])
 def test_a_campaign_resumed_from_any_checkpoint_ends_as_the_uninterrupted_one(tmp_path, method, preset):
     target = road_like_target(seconds=6.0)

@@ -86,11 +86,33 @@ def test_band_gains_are_exact_per_band_on_a_linear_plant():
     assert relative_rms_error_pct(target, y).max() < 2.0
 
 
+def test_complex_band_gains_are_exact_for_a_gain_and_phase_error_per_band_on_a_linear_plant():
+    """Eq 20 takes alpha in C: per band, a complex gain undoes a model wrong by a gain and a phase."""
+    rig = benign_linear_rig(noise_pct=0.0)
+    target = road_like_target(seconds=8.0)
+    n = target.shape[0]
+    f = np.fft.rfftfreq(n, 1 / FS)
+    factor = np.where(f < 5, 0.5 * np.exp(0.6j), 0.8 * np.exp(-0.4j))
+    z = np.linalg.pinv(rig.frequency_response(f)) * (factor * (f < 50))[:, None, None]
+    d = search_direction(z, target)
+    dy = rig.play(0.1 * d)
+    bands = band_lines(n, FS, [0.0, 5.0, 50.0])
+    gains = gains_from_pair(target, dy, np.array([0.1]), np.ones(3), mode="band", band_index=bands,
+                            complex_gain=True)
+    np.testing.assert_allclose(gains, 1.0 / factor[[0, -1]] * np.array([1.0, 1.0]), rtol=5e-3)
+    real = gains_from_pair(target, dy, np.array([0.1]), np.ones(3), mode="band", band_index=bands)
+    from ilc_drivefile.core.signals import relative_rms_error_pct
+    e_complex = relative_rms_error_pct(target, rig.play(apply_gains(d, gains, mode="band", band_index=bands))).max()
+    e_real = relative_rms_error_pct(target, rig.play(apply_gains(d, real, mode="band", band_index=bands))).max()
+    assert e_complex < 2.0 < 0.5 * e_real          # the real gains cannot undo the phase error
+
+
 @pytest.mark.parametrize("variant", [
     {},
     {"gain_mode": "band"},
     {"second_secant": True, "estimating": "adaptive", "initial_estimate": True},
     {"estimating": "hindsight", "initial_estimate": True},
+    {"estimating": "hindsight", "initial_estimate": True, "gain_mode": "band", "complex_gain": True, "backtrack": True},
 ])
 def test_error_never_increases_between_accepted_iterations_on_a_linear_plant(variant):
     """The theorem of section IV-C: ||e_{k+1}|| <= ||e_k|| with the optimal gain."""

@@ -154,7 +154,7 @@ GAIN_MODES = ("global", "band", "channel")
 
 
 def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
-                    mode: str, band_index: np.ndarray | None = None) -> np.ndarray:
+                    mode: str, band_index: np.ndarray | None = None, complex_gain: bool = False) -> np.ndarray:
     """Optimal gains along a direction from one measured pair (eq 26, generalised).
 
     ``increment`` is the response change caused by the drive change ``played_gain`` * d
@@ -168,7 +168,14 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     - ``channel``: one gain per response channel, applied to the drive channel of the same
       index (square, diagonally dominant rigs). Shape (M,).
     Lines or channels without energy get the global gain. Gains are not clipped here.
+
+    ``complex_gain`` (modes ``global`` and ``band``): the gain is the complex minimiser of eq 20
+    (the paper takes alpha in C), alpha = played <DY, E> / <DY, DY> over the band's positive
+    FFT lines with the complex inner product: it scales and rotates the step's phase per band,
+    exact for a linear rig whose model is wrong by a gain and a phase per band.
     """
+    if complex_gain:
+        return _complex_gains(error, increment, played_gain, weights, mode=mode, band_index=band_index)
     w = np.asarray(weights, dtype=np.float64)
     played = np.asarray(played_gain, dtype=np.float64).reshape(-1)
     glob = optimal_gain(error, increment, float(played[0]), w)
@@ -198,9 +205,45 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     raise ValueError(f"unknown gain mode {mode!r}; choose one of {', '.join(GAIN_MODES)}")
 
 
+def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
+                   mode: str, band_index: np.ndarray | None) -> np.ndarray:
+    """Complex gains per band (one band for ``global``): the complex line search of eq 20-21."""
+    w = np.asarray(weights, dtype=np.float64)
+    de = np.fft.rfft(increment, axis=0) * w[None, :]
+    ee = np.fft.rfft(error, axis=0) * w[None, :]
+    if mode == "global":
+        band_index = np.zeros(de.shape[0], dtype=np.int64)
+    elif mode != "band" or band_index is None:
+        raise ValueError("complex gains need mode 'global' or 'band' (with band_index)")
+    nb = int(band_index.max()) + 1
+    played = np.broadcast_to(np.asarray(played_gain).reshape(-1), (nb,))
+    tot = float(np.sum(np.abs(de) ** 2))
+    glob_den = float(np.sum(np.abs(de[band_index >= 0]) ** 2))
+    glob = complex(np.sum(de[band_index >= 0].conj() * ee[band_index >= 0])) / glob_den if glob_den > 0 else 0.0
+    out = np.empty(nb, dtype=np.complex128)
+    for b in range(nb):
+        sel = band_index == b
+        den = float(np.sum(np.abs(de[sel]) ** 2))
+        num = complex(np.sum(de[sel].conj() * ee[sel]))
+        out[b] = played[b] * (num / den if den > 1e-6 * tot else glob)
+    return out
+
+
 def apply_gains(direction: np.ndarray, gains: np.ndarray, *, mode: str,
                 band_index: np.ndarray | None = None) -> np.ndarray:
-    """The drive step alpha * d for the gains of :func:`gains_from_pair` (eq 14 with alpha per mode)."""
+    """The drive step alpha * d for the gains of :func:`gains_from_pair` (eq 14 with alpha per mode).
+
+    Complex gains multiply the step's positive FFT lines (a gain and a phase per band).
+    """
+    if np.iscomplexobj(gains) and mode in ("global", "band"):
+        spec = np.fft.rfft(direction, axis=0)
+        if mode == "global":
+            scale = np.full(spec.shape[0], complex(gains[0]))
+        else:
+            if band_index is None:
+                raise ValueError("band mode needs band_index")
+            scale = np.where(band_index >= 0, gains[np.clip(band_index, 0, None)], 0.0)
+        return np.fft.irfft(spec * scale[:, None], n=direction.shape[0], axis=0)
     if mode == "global":
         return float(gains[0]) * direction
     if mode == "channel":

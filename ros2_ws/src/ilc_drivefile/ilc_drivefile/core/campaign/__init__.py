@@ -2,7 +2,7 @@
 
 The data flow of one campaign, module by module:
 
-* :mod:`.config` — :class:`CampaignConfig` (the defaults are ``iterate``'s: QNILC ``local``),
+* :mod:`.config` — :class:`CampaignConfig` (the defaults are ``iterate``'s: QNILC ``complex-band``),
   :class:`QnilcOptions` and the named :data:`QNILC_PRESETS`;
 * :mod:`.context` — the fixed frame: target with lead-in/out, drive taper, channel weights;
 * :mod:`.identify` — white-pink noise, H1 estimate, the record impedance (public: ``identify``);

@@ -1,6 +1,6 @@
 """What a campaign is asked to do: CampaignConfig, the QNILC options and the named presets.
 
-``CampaignConfig()`` is what ``iterate`` does by default: QNILC with the ``local`` preset.
+``CampaignConfig()`` is what ``iterate`` does by default: QNILC with the ``complex-band`` preset.
 Every value is checked when the config is made (:class:`CampaignError`, one line naming the
 field), so a bad configuration is refused before anything is played.
 """
@@ -118,6 +118,9 @@ class QnilcOptions:
         The initial 10 % playout is the first estimating playout (along Z r from rest).
     second_secant : bool
         The estimating pair updates the impedance too.
+    complex_gain : bool
+        ``global``/``band``: the gain is complex, as eq 20 states (alpha in C): a gain and a
+        phase per band, the complex line search of eq 21 on the measured pair.
     gain_window_s : float
         ``gain_mode=local``: spacing of the gain windows' centres is half of this, s.
     local_per_channel : bool
@@ -148,6 +151,7 @@ class QnilcOptions:
     adaptive_tolerance: float = 0.25
     initial_estimate: bool = False
     second_secant: bool = False
+    complex_gain: bool = False
     gain_window_s: float = 2.0
     local_per_channel: bool = False
     backtrack: bool = False
@@ -188,10 +192,12 @@ class QnilcOptions:
 _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, broyden_trust=0.25)
 
 #: Named QNILC presets, measured by scripts/benchmark_convergence (README: "Classical ILC and
-#: QNILC: measured"). ``paper`` is the method as printed; ``local`` is the default: the ``fast``
-#: schedule (no estimating playouts) with one hindsight gain per 1 s-spaced time window
-#: (:mod:`.localgain`) and backtracking after a rejected step; ``secant`` is the multisecant
-#: step (:mod:`.secant`), kept as an option.
+#: QNILC: measured"). ``paper`` is the method as printed; ``complex-band`` is the default: the
+#: ``fast`` schedule (no estimating playouts: the initial playout and then every step measure
+#: the next gain in hindsight) with a complex gain per band (eq 20 takes alpha in C: a gain
+#: and a phase per band 0-1-3-8-16-50 Hz) and backtracking after a rejected step. ``complex``
+#: (one complex gain), ``local`` (a gain per time window, :mod:`.localgain`) and ``secant``
+#: (the multisecant step, :mod:`.secant`) are what else was tried, kept as options.
 QNILC_PRESETS: dict[str, QnilcOptions] = {
     "paper": QnilcOptions(),
     "safe": _SAFE,
@@ -205,8 +211,12 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
                       backtrack=True),
     "local": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.LOCAL,
                      backtrack=True),
+    "complex": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, complex_gain=True,
+                       backtrack=True),
+    "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
+                            complex_gain=True, backtrack=True),
 }
-DEFAULT_PRESET = "local"
+DEFAULT_PRESET = "complex-band"
 
 
 @dataclass(frozen=True)
@@ -220,7 +230,7 @@ class CampaignConfig:
     gain : float
         Classical learning gain alpha (eq 3).
     qnilc : QnilcOptions
-        The QNILC options; :data:`QNILC_PRESETS` holds the named ones (default ``local``).
+        The QNILC options; :data:`QNILC_PRESETS` holds the named ones (default ``complex-band``).
     max_iterations : int
         Iteration playouts after the initial one (k = 1 .. max_iterations).
     tolerance_pct : float

@@ -33,11 +33,28 @@ from .strategy import Outcome, PlayoutRequest, scaled_request
 MAX_PLAYS_PER_STEP = 3
 
 
+def clip_gains(gains: np.ndarray, max_gain: float) -> np.ndarray:
+    """Gains clipped to [0, max_gain]; a complex gain to |alpha| <= max_gain and Re alpha >= 0
+    (a gain that would turn the step backwards is no descent)."""
+    if not np.iscomplexobj(gains):
+        return np.clip(gains, 0.0, max_gain)
+    mag = np.abs(gains)
+    g = np.where(mag > max_gain, gains * max_gain / np.maximum(mag, 1e-300), gains)
+    return np.where(g.real > 0, g, 0.0)
+
+
+def positive(gains: np.ndarray) -> np.ndarray:
+    """Where a (real or complex) gain steps forwards."""
+    return np.real(gains) > 0
+
+
 class GainRule:
     """Measuring gains along a played direction (eq 26, generalised) and applying them (eq 14)."""
 
-    def __init__(self, mode: GainMode, ctx: CampaignContext, bands: tuple[float, ...], max_gain: float) -> None:
+    def __init__(self, mode: GainMode, ctx: CampaignContext, bands: tuple[float, ...], max_gain: float,
+                 complex_gain: bool = False) -> None:
         self.mode = GainMode(mode)
+        self.complex_gain = bool(complex_gain) and self.mode in (GainMode.GLOBAL, GainMode.BAND)
         self.band_index = (band_lines(ctx.num_samples, ctx.sample_rate, list(bands))
                            if self.mode is GainMode.BAND else None)
         self.weights = ctx.weights
@@ -45,8 +62,9 @@ class GainRule:
 
     def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray) -> np.ndarray:
         """Gains along a direction from the response change ``increment`` that ``played`` x d caused."""
-        g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index)
-        return np.clip(np.nan_to_num(g, nan=0.0), 0.0, self.max_gain)
+        g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
+                            complex_gain=self.complex_gain)
+        return clip_gains(np.nan_to_num(g, nan=0.0), self.max_gain)
 
     def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step alpha d."""
@@ -68,7 +86,7 @@ class QnilcStrategy:
         self.rule: GainRule | LocalGainRule = (
             LocalGainRule(ctx, options.gain_window_s, options.max_gain, per_channel=options.local_per_channel)
             if self.local
-            else GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain))
+            else GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain, options.complex_gain))
 
     # -- helpers ---------------------------------------------------------------------------
     def _broyden(self, state: CampaignState, drive_step: np.ndarray, response_step: np.ndarray) -> None:
@@ -105,7 +123,7 @@ class QnilcStrategy:
         d0 = self._direction(ctx, state, ctx.target_ext)
         alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]))
         self._broyden(state, state.drive, state.response)
-        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, np.maximum(alpha - level, 0.0), alpha
+        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, clip_gains(alpha - level, self.opt.max_gain), alpha
 
     def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
                 scale: float) -> PlayoutRequest:
@@ -147,7 +165,7 @@ class QnilcStrategy:
     def _begin_step(self, state: CampaignState) -> Optional[PlayoutRequest]:
         mem = state.memory
         assert mem.gains is not None
-        if not np.any(mem.gains > 0):
+        if not np.any(positive(mem.gains)):
             mem.pending = ""
             state.finish("no descent: the estimated gain is zero")
             return None
@@ -185,12 +203,12 @@ class QnilcStrategy:
         if not accepted:
             self._after_rejection(state, hindsight)
             return Outcome("rejected")
-        gain = float(np.mean(mem.equiv))
-        ratio = hindsight / np.where(mem.gains > 0, mem.gains, np.inf)
+        gain = float(np.mean(np.abs(mem.equiv)))
+        ratio = hindsight / np.where(positive(mem.gains), mem.gains, np.inf)
         confirmed = bool(np.all(np.abs(ratio - 1.0) < self.opt.adaptive_tolerance))
         keep = (self.opt.estimating is Estimating.HINDSIGHT
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
-        mem.prior = np.clip(mem.equiv * ratio, 0.0, self.opt.max_gain) if keep else None
+        mem.prior = clip_gains(mem.equiv * ratio, self.opt.max_gain) if keep else None
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
@@ -206,9 +224,9 @@ class QnilcStrategy:
         """
         mem = state.memory
         assert mem.gains is not None and mem.equiv is not None
-        usable = bool(np.any(hindsight > 0))
+        usable = bool(np.any(positive(hindsight)))
         if usable and mem.attempts == 1:
-            mem.equiv = mem.equiv * hindsight / np.where(mem.gains > 0, mem.gains, 1.0)
+            mem.equiv = mem.equiv * hindsight / np.where(positive(mem.gains), mem.gains, 1.0)
             mem.gains = hindsight
             return
         if not self.opt.backtrack:
@@ -216,7 +234,7 @@ class QnilcStrategy:
                 mem.pending = ""
                 state.finish("safeguard: the rejected steps all increased the error")
             else:
-                mem.equiv = mem.equiv * hindsight / np.where(mem.gains > 0, mem.gains, 1.0)
+                mem.equiv = mem.equiv * hindsight / np.where(positive(mem.gains), mem.gains, 1.0)
                 mem.gains = hindsight
             return
         if mem.halvings >= self.opt.max_halvings:

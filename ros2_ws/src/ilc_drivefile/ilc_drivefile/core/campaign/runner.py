@@ -300,7 +300,7 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
     target : ndarray
         The target section, samples x response channels.
     config : CampaignConfig
-        Default ``CampaignConfig()`` (QNILC ``local``, as ``iterate``).
+        Default ``CampaignConfig()`` (QNILC ``complex-band``, as ``iterate``).
     observer : Observer
         Hooks called as the campaign goes (playouts, identification, iterations, checkpoints).
     estimate : FrfEstimate
