@@ -29,8 +29,8 @@ class StepMode(str, Enum):
 
 class GainMode(str, Enum):
     """How many learning gains a QNILC step has: one (the paper), one per band, one per channel,
-    or ``local``: one per response channel and time window, applied to the error before Z
-    (:mod:`.localgain`)."""
+    or ``local``: one per time window (or per response channel and window), applied to the error
+    before Z (:mod:`.localgain`)."""
 
     GLOBAL = "global"
     BAND = "band"
