@@ -1,6 +1,6 @@
 """Wiring of a run's record for ``iterate``: the MCAP writer, the progress line, their ROS feeds.
 
-The record itself is ROS-graph-free (:mod:`ilc_drivefile.mcap_log`); here it is fed from the
+The record itself is ROS-graph-free (:mod:`ilc_drivefile.record.writer`); here it is fed from the
 node: the rig's status (subscription), every drive as published with the rig's answer (the
 rig client's ``on_result`` hook) and, for the progress line, the streamed force blocks.
 """
@@ -13,8 +13,9 @@ from rig_msgs.msg import ForceBlock, RigStatus
 
 from .core.campaign import CampaignResult, Observer
 from .core.records import TimeHistory
-from .mcap_log import McapCampaignLogger
+from .record.writer import CampaignRecorder
 from .node import IlcNode
+from .parameters import IterateSettings
 from .progress import ConsoleProgress
 from .ros_rig import RigInfo
 from .rundir import MCAP, RunDirectory
@@ -24,23 +25,28 @@ class CampaignRecording:
     """The MCAP record and the progress line of one run, subscribed to the rig's topics."""
 
     def __init__(self, node: IlcNode, run: RunDirectory, target: TimeHistory, info: RigInfo, *,
-                 out: TextIO, progress: bool = True) -> None:
+                 out: TextIO, settings: Optional[IterateSettings] = None, campaign_id: str = "",
+                 progress: bool = True) -> None:
+        """``settings``/``campaign_id``: the campaign's (a resumed one keeps its own); an existing
+        record in ``run`` is continued."""
         self.node = node
-        cfg = node.settings.config
-        self.logger = McapCampaignLogger(
-            run.file(MCAP), campaign_id=node.campaign_id, channel_names=list(target.channel_names),
+        s = settings or node.settings
+        self.logger = CampaignRecorder(
+            run.file(MCAP), campaign_id=campaign_id or node.campaign_id, channel_names=list(target.channel_names),
             units=list(target.units), drive_channels=list(info.drive_channels), drive_units=list(info.drive_units),
-            sample_rate=info.sample_rate, target=target.data, parameters=dict(node.settings.values),
-            method=cfg.method, tolerance_pct=cfg.tolerance_pct)
-        run.outputs.append(MCAP)
+            sample_rate=info.sample_rate, target=target.data, parameters=dict(s.values),
+            method=s.config.method, tolerance_pct=s.config.tolerance_pct, rig_name=info.name)
+        if MCAP not in run.outputs:
+            run.outputs.append(MCAP)
         self._previous = node.rig.on_result
         node.rig.on_result = self._on_result
-        self.subs = [node.create_subscription(RigStatus, STATUS_TOPIC, self.logger.log_rig_status, LATCHED)]
+        self.subs = [node.create_subscription(RigStatus, node.rig.topic(STATUS_TOPIC), self.logger.log_rig_status,
+                                              LATCHED)]
         self.progress: Optional[ConsoleProgress] = None
         if progress:
             self.progress = ConsoleProgress(out=out)
-            self.subs.append(node.create_subscription(ForceBlock, STREAM_TOPIC, self.progress.on_force_block,
-                                                      STREAM))
+            self.subs.append(node.create_subscription(ForceBlock, node.rig.topic(STREAM_TOPIC),
+                                                      self.progress.on_force_block, STREAM))
         self._closed: Optional[dict[str, Any]] = None
 
     @property

@@ -23,6 +23,7 @@ SUMMARY = "summary.json"
 LAYOUT = "foxglove_layout.json"
 MCAP = "campaign.mcap"
 CHECKPOINT = "checkpoint.npz"
+FRF_FILE = "frf.npz"
 
 
 def check_output_dir(output_dir: str | os.PathLike[str]) -> Path:
@@ -48,6 +49,7 @@ class RunDirectory:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self.outputs: list[str] = []
+        self.clip_reports: dict[str, str] = {}   # drive file -> what its SHORT_INTEGER storage clipped
 
     @classmethod
     def create(cls, output_dir: str | os.PathLike[str]) -> "RunDirectory":
@@ -68,6 +70,21 @@ class RunDirectory:
         except OSError as exc:
             raise OutputError(root, exc.strerror or str(exc), exc.errno) from None
         return cls(run)
+
+    @classmethod
+    def reopen(cls, path: str | os.PathLike[str]) -> "RunDirectory":
+        """An existing run directory, to continue a campaign in it: its summary.json is removed
+        (the run is not complete any more) and the files it lists are kept as outputs."""
+        run = cls(Path(path))
+        summary = run.file(SUMMARY)
+        try:
+            if summary.exists():
+                listed = json.loads(summary.read_text(encoding="utf-8")).get("outputs", [])
+                run.outputs = [str(n) for n in listed if run.file(str(n)).exists()]
+                summary.unlink()
+        except (OSError, ValueError) as exc:
+            raise OutputError(summary, f"cannot reopen the run: {getattr(exc, 'strerror', None) or exc}") from None
+        return run
 
     @staticmethod
     def _point_latest(root: Path, run: Path) -> None:
@@ -96,12 +113,19 @@ class RunDirectory:
     def write_json(self, name: str, payload: Any) -> None:
         self.write_text(name, json.dumps(plain(payload), indent=2, allow_nan=False) + "\n")
 
-    def write_drive(self, stem: str, drive: TimeHistory, suffixes: Iterable[str] = (".rsp", ".csv")) -> list[str]:
-        """The drive as RPC III and CSV (one file per suffix); returns the names written."""
+    def write_drive(self, stem: str, drive: TimeHistory, suffixes: Iterable[str] = (".drv", ".csv"),
+                    **rpc_options: Any) -> list[str]:
+        """The drive as RPC III (``.drv``, TIME_TYPE DRIVE) and CSV; returns the names written.
+
+        ``rpc_options`` go to the RPC III writer (e.g. ``data_type="SHORT_INTEGER"``,
+        ``full_scale``); what a SHORT_INTEGER file had to clip is kept in ``clip_reports``.
+        """
         names = []
         for suffix in suffixes:
             name = f"{stem}{suffix}"
-            write_time_history(self.file(name), drive)
+            report = write_time_history(self.file(name), drive, **(rpc_options if suffix != ".csv" else {}))
+            if report is not None and report.over:
+                self.clip_reports[name] = report.summary()
             self._written(name)
             names.append(name)
         return names

@@ -58,6 +58,7 @@ def summary_dict(result: CampaignResult, *, rig: str, channel_names: list[str], 
              "gain": r.gain, "accepted": r.accepted, "playouts_total": r.playouts_total, "signoff": r.signoff}
             for r in result.iterations
         ],
+        "limited_steps": result.limited,
         "signoff": {"criteria": cfg.signoff.as_dict(),
                     "held": result.iterations[-1].signoff if result.iterations else None},
         "parameters": parameters,

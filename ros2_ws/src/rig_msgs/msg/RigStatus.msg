@@ -1,8 +1,8 @@
 # State of the rig controller, published periodically (transient local) and on every change.
 uint8 STATE_IDLE = 0
 uint8 STATE_PLAYING = 1
-uint8 STATE_TRIPPED = 2      # an interlock fired; a reset (service or next drive) clears it
-uint8 STATE_FAULT = 3        # the rig cannot play (hydraulics off, configuration error ...)
+uint8 STATE_TRIPPED = 2      # an interlock fired; drives are refused until the rig/reset service clears it
+uint8 STATE_FAULT = 3        # the rig cannot play (hydraulics off, a model failure ...); rig/reset clears it
 
 std_msgs/Header header
 string rig_name              # e.g. "suspension", "published"
@@ -19,3 +19,6 @@ string[] response_units
 float64[] drive_limits       # per drive channel, |u| above this trips (same unit as the drive)
 float64[] response_limits    # per response channel, |y| above this trips
 uint32 playouts_completed    # since start
+float64 status_period        # s between two status messages (the heartbeat); a client may call the
+                             # rig dead after three silent periods
+string kernel                # what computes the responses (an emulated rig's backend; a real rig: empty)

@@ -1,4 +1,7 @@
-"""Linear discrete-time rig models, among them the paper's published 3x3 model (eqs 30-38).
+"""The linear rig presets: a matrix of discrete transfer functions (``linear``, ``published``).
+
+``published`` is the paper's 3x3 model (eqs 30-38); ``linear`` a benign, well-conditioned
+closed-loop plant for tests and as a reference.
 
 The published model, taken as printed, has defects (see docs and ../shared/DESIGN.md):
 G31, G22 and G32 have poles outside the unit circle (|p| = 1.275, 1.597, 1.376), so a
@@ -10,12 +13,16 @@ so the matrix is ill-conditioned below a few Hz.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
-from scipy.signal import lfilter
+from numpy.typing import ArrayLike
+from scipy.signal import cont2discrete, lfilter
 
-from .base import ChannelSpec, RigModel
+from .base import BlockTrip, ChannelSpec, Playout, RigModel
+
+#: (response, drive) -> (numerator, denominator) in descending powers of z
+TransferMatrix = Mapping[tuple[int, int], tuple[ArrayLike, ArrayLike]]
 
 # (numerator, denominator) in descending powers of z; row = response, column = drive.
 PUBLISHED_TF: dict[tuple[int, int], tuple[list[float], list[float]]] = {
@@ -31,19 +38,30 @@ PUBLISHED_TF: dict[tuple[int, int], tuple[list[float], list[float]]] = {
 }
 
 
-def _as_lfilter(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+def _as_lfilter(num: ArrayLike, den: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Descending powers of z (num of lower degree) -> coefficients in z^-1 for lfilter."""
-    num = np.asarray(num, dtype=np.float64)
-    den = np.asarray(den, dtype=np.float64)
-    b = np.concatenate([np.zeros(den.size - num.size), num])
-    return b, den
+    n = np.asarray(num, dtype=np.float64)
+    a = np.asarray(den, dtype=np.float64)
+    return np.concatenate([np.zeros(a.size - n.size), n]), a
 
 
 def stabilise(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, np.ndarray, list[float]]:
     """Reflect poles outside the unit circle, p -> 1/conj(p), keeping |H(e^jw)|.
 
     For a pole p, |e^jw - p| = |p| |e^jw - 1/conj(p)|, so the element is multiplied by
-    |p| per reflected pole. Returns the new (num, den) and the moduli reflected.
+    |p| per reflected pole.
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        The transfer function in descending powers of z.
+
+    Returns
+    -------
+    num, den : ndarray
+        The stabilised transfer function.
+    reflected : list of float
+        The moduli of the poles reflected.
     """
     b = np.asarray(num, dtype=np.float64)
     poles = np.roots(np.asarray(den, dtype=np.float64))
@@ -61,44 +79,128 @@ def stabilise(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, n
 
 
 class LinearRig(RigModel):
-    """A rig that is a matrix of discrete transfer functions, with optional transducer noise."""
+    """A rig that is a matrix of discrete transfer functions, with optional transducer noise.
+
+    Parameters
+    ----------
+    tf : dict
+        (response, drive) -> (numerator, denominator) in descending powers of z.
+    drives, responses : list of ChannelSpec
+        The channels.
+    sample_rate : float
+        Hz.
+    noise_rms : float or sequence of float
+        Noise RMS per response channel.
+    seed : int
+        Seed of the noise.
+    """
 
     name = "linear"
 
-    def __init__(self, tf: dict[tuple[int, int], tuple[Sequence[float], Sequence[float]]], *,
+    def __init__(self, tf: TransferMatrix, *,
                  drives: list[ChannelSpec], responses: list[ChannelSpec], sample_rate: float = 256.0,
                  noise_rms: Sequence[float] | float = 0.0, seed: int = 0) -> None:
         self.sample_rate = float(sample_rate)
         self.drives = drives
         self.responses = responses
-        self._filters = {key: _as_lfilter(*val) for key, val in tf.items()}
+        self.filters = {key: _as_lfilter(*val) for key, val in tf.items()}
         self.noise_rms = np.broadcast_to(np.asarray(noise_rms, dtype=np.float64), (len(responses),))
         self.seed = seed
         self._rng = np.random.default_rng(seed)
 
-    def _simulate(self, drive: np.ndarray) -> np.ndarray:
-        y = np.zeros((drive.shape[0], len(self.responses)))
-        for (m, a), (b, den) in self._filters.items():
-            y[:, m] += lfilter(b, den, drive[:, a])
+    def start_playout(self, drive: np.ndarray, *, response_limits: bool = True) -> "LinearPlayout":
+        """Start a playout from rest (see :meth:`RigModel.start_playout`).
+
+        Parameters
+        ----------
+        drive : ndarray
+            samples x drive channels.
+        response_limits : bool
+            False: do not trip on response limits.
+
+        Returns
+        -------
+        LinearPlayout
+            At sample 0.
+        """
+        return LinearPlayout(self, drive, response_limits=response_limits)
+
+    def noise(self, shape: tuple[int, int]) -> np.ndarray:
+        """The next block of transducer noise from the rig's generator.
+
+        Parameters
+        ----------
+        shape : tuple of int
+            samples x response channels.
+
+        Returns
+        -------
+        ndarray
+            Noise (zeros without noise).
+        """
         if np.any(self.noise_rms > 0):
-            y += self._rng.standard_normal(y.shape) * self.noise_rms[None, :]
-        return y
+            return self._rng.standard_normal(shape) * self.noise_rms[None, :]
+        return np.zeros(shape)
 
     def frequency_response(self, freqs: np.ndarray) -> np.ndarray:
-        """True FRF matrix (F, M, N) of the linear model at ``freqs`` (Hz)."""
+        """The true FRF matrix of the linear model.
+
+        Parameters
+        ----------
+        freqs : ndarray
+            Frequencies, Hz.
+
+        Returns
+        -------
+        ndarray
+            len(freqs) x responses x drives, complex.
+        """
         zinv = np.exp(-2j * np.pi * np.asarray(freqs) / self.sample_rate)
         g = np.zeros((len(freqs), len(self.responses), len(self.drives)), dtype=np.complex128)
-        for (m, a), (b, den) in self._filters.items():
+        for (m, a), (b, den) in self.filters.items():
             g[:, m, a] = np.polyval(b[::-1], zinv) / np.polyval(den[::-1], zinv)
         return g
+
+
+class LinearPlayout(Playout):
+    """A playout on a :class:`LinearRig`: every transfer function's filter state carried."""
+
+    model: LinearRig
+
+    def __init__(self, rig: LinearRig, drive: np.ndarray, *, response_limits: bool = True) -> None:
+        super().__init__(rig, drive, response_limits=response_limits)
+        self.filter_state = {key: np.zeros(max(b.size, a.size) - 1) for key, (b, a) in rig.filters.items()}
+
+    def _simulate_block(self, start: int, stop: int) -> tuple[np.ndarray, Optional[BlockTrip]]:
+        """Sum of the filtered drive channels over the block, plus noise."""
+        rig = self.model
+        x = self.drive[start:stop]
+        y = np.zeros((stop - start, len(rig.responses)))
+        for (m, a), (b, den) in rig.filters.items():
+            out, self.filter_state[(m, a)] = lfilter(b, den, x[:, a], zi=self.filter_state[(m, a)])
+            y[:, m] += out
+        if np.any(rig.noise_rms > 0):
+            y += rig.noise(y.shape)
+        return y, None
 
 
 def published_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.05, seed: int = 0) -> LinearRig:
     """The paper's 3x3 model (eqs 30-38) with its unstable poles reflected (see module doc).
 
-    Drives: longitudinal force, lateral force (N), vertical displacement (mm); responses:
-    the three spindle forces (N). ``noise_pct`` is the transducer noise RMS in percent of
-    a 5 kN nominal full scale.
+    Parameters
+    ----------
+    sample_rate : float
+        Hz (not stated in the paper; 256 Hz places its resonances near 15-21 Hz).
+    noise_pct : float
+        Transducer noise RMS in percent of a 5 kN nominal full scale.
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    LinearRig
+        Drives: longitudinal force, lateral force (N), vertical displacement (mm); responses:
+        the three spindle forces (N).
     """
     tf = {}
     for key, (num, den) in PUBLISHED_TF.items():
@@ -110,8 +212,9 @@ def published_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.05, seed: 
     return _three_axis_rig("published", tf, (2.0e5, 2.0e5, 1.0), (1.0e6, 1.0e6, 1.0e6), sample_rate, noise_pct, seed)
 
 
-def _three_axis_rig(name: str, tf, drive_limits, response_limits, sample_rate: float, noise_pct: float,
-                    seed: int) -> LinearRig:
+def _three_axis_rig(name: str, tf: TransferMatrix,
+                    drive_limits: Sequence[float], response_limits: Sequence[float], sample_rate: float,
+                    noise_pct: float, seed: int) -> LinearRig:
     """A LinearRig with the suite's channels: drives Fx, Fy (N), Z (mm); spindle forces (N)."""
     drives = [ChannelSpec(n, u, lim) for (n, u), lim in
               zip((("drive_Fx", "N"), ("drive_Fy", "N"), ("drive_Z", "mm")), drive_limits)]
@@ -122,9 +225,9 @@ def _three_axis_rig(name: str, tf, drive_limits, response_limits, sample_rate: f
     return rig
 
 
-def _second_order(gain: float, f_n: float, zeta: float, fs: float, f_zero: float | None = None):
+def _second_order(gain: float, f_n: float, zeta: float, fs: float,
+                  f_zero: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
     """Discrete (bilinear, prewarped at f_n) gain * wn^2 (1 + s/wz) / (s^2 + 2 zeta wn s + wn^2)."""
-    from scipy.signal import cont2discrete
     wn = 2 * np.pi * f_n
     num = [gain * wn ** 2] if f_zero is None else [gain * wn ** 2 / (2 * np.pi * f_zero), gain * wn ** 2]
     den = [1.0, 2 * zeta * wn, wn ** 2]
@@ -139,6 +242,20 @@ def benign_linear_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.02, se
     closed-loop bandwidth; the displacement loop drives the vertical spindle force through
     a 60 N/mm suspension rate with a 12 Hz wheel-hop resonance; couplings are 5-20 % with
     their own dynamics. Not a physical model: a linear plant on which every method looks good.
+
+    Parameters
+    ----------
+    sample_rate : float
+        Hz.
+    noise_pct : float
+        Transducer noise RMS in percent of a 5 kN nominal full scale.
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    LinearRig
+        Drives ``drive_Fx``, ``drive_Fy`` (N), ``drive_Z`` (mm); responses the spindle forces (N).
     """
     fs = sample_rate
     tf = {

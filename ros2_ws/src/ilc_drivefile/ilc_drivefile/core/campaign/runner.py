@@ -152,7 +152,10 @@ class CampaignRunner:
         lim = self.guard.check(now, request.drive, st.response)
         if not lim.limited:
             return request
-        self.obs.step_limited(request.purpose, request.iteration, lim, self._channel_name(lim))
+        name = self._channel_name(lim)
+        self.result.limited.append({"purpose": request.purpose, "iteration": int(request.iteration),
+                                    "kind": lim.kind, "channel": name, "scale": float(lim.scale)})
+        self.obs.step_limited(request.purpose, request.iteration, lim, name)
         if lim.scale < MIN_LIMIT_SCALE:
             st.finish(f"limit: the {request.purpose} step of iteration {request.iteration} would cross the "
                       f"{lim.kind} limit of {self._channel_name(lim)} (scale {lim.scale:.3g})")
@@ -259,11 +262,11 @@ class CampaignRunner:
                 self.obs.checkpoint(st)
         except RigFailure as exc:
             reason = self.stop()
-            self._fail("stopped" if reason else "rig", reason or str(exc))
+            self._fail("stopped" if reason else "rig", f"{reason}; {exc}" if reason else str(exc))
         except _Stopped as exc:
             self._fail("stopped", str(exc))
-        except OutputError as exc:
-            self._fail("output", f"output: {exc}")
+        except OSError as exc:   # an observer could not write (OutputError, or ENOSPC from a writer)
+            self._fail("output", f"output: {exc if isinstance(exc, OutputError) else (exc.strerror or exc)}")
         return self._result()
 
     def _fail(self, kind: str, message: str) -> None:
