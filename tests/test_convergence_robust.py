@@ -145,7 +145,8 @@ def test_local_gains_follow_a_gain_that_changes_along_the_record():
 @pytest.mark.parametrize("name", ZOO_NAMES)
 def test_every_zoo_rig_builds_with_its_target(name):
     rig = make_zoo_rig(name, seed=1, noise_pct=0.0)
-    target = zoo_target(name)
+    from ilc_drivefile.core.targets import default_target
+    target = zoo_target(name, default_target().data)
     assert rig.sample_rate == 256.0 and len(rig.drive_channels) == 3 and target.shape[1] == 3
     assert name in ZOO_DOC
     y = rig.play(np.zeros((512, 3)))

@@ -4,7 +4,7 @@ drives every rig into its nonlinearity.
 Every preset is built from the public rig classes (:class:`~.suspension.SuspensionRig` with
 :class:`~.suspension.SuspensionParams` overrides, :class:`~.published.LinearRig`); nothing
 here changes the simulation kernel. ``ZOO[name](seed=..., noise_pct=...)`` builds a rig
-(``noise_pct`` negative or None = the preset's own transducer noise), ``zoo_target(name)``
+(``noise_pct`` negative or None = the preset's own transducer noise), ``zoo_target(name, default)``
 returns the preset's target (samples x 3, N) and ``ZOO_DOC[name]`` says what makes the rig
 hard and what the target is. The measured figures (FRF level dependence, the classical gain
 sweep) are in the README table made by ``scripts/benchmark_convergence --zoo``.
@@ -151,9 +151,13 @@ def make_zoo_rig(name: str, *, seed: int = 0, noise_pct: Optional[float] = None)
     return factory(seed=seed, noise_pct=noise_pct)
 
 
-def zoo_target(name: str) -> np.ndarray:
-    """The target of preset ``name``: the default target (21 s, 256 Hz, N) times its scale."""
+def zoo_target(name: str, default_target: np.ndarray) -> np.ndarray:
+    """The target of preset ``name`` (samples x 3, N), made from the suite's default target.
+
+    ``default_target`` is ``ilc_drivefile.core.targets.default_target().data`` (21 s at 256 Hz;
+    passed in so that rig_sim does not depend on the ILC package); every preset's target is it
+    times :data:`ZOO_TARGET_SCALE` (1.0 for all of today's presets).
+    """
     if name not in ZOO_TARGET_SCALE or ZOO.get(name) is None:
         raise ValueError(f"zoo rig {name!r} has no target; choose one of {', '.join(ZOO_NAMES)}")
-    from ilc_drivefile.core.targets import default_target   # the target lives with the ILC package
-    return ZOO_TARGET_SCALE[name] * default_target().data
+    return ZOO_TARGET_SCALE[name] * np.asarray(default_target, dtype=np.float64)
