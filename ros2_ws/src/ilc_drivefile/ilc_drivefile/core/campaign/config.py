@@ -1,6 +1,6 @@
 """What a campaign is asked to do: CampaignConfig, the QNILC options and the named presets.
 
-``CampaignConfig()`` is what ``iterate`` does by default: QNILC with the ``fast`` preset.
+``CampaignConfig()`` is what ``iterate`` does by default: QNILC with the ``complex-band`` preset.
 Every value is checked when the config is made (:class:`CampaignError`, one line naming the
 field), so a bad configuration is refused before anything is played.
 """
@@ -12,6 +12,8 @@ from enum import Enum
 from typing import Any, Optional, Sequence
 
 import numpy as np
+
+from .signoff import SignOff, SignOffError
 
 
 class CampaignError(ValueError):
@@ -26,11 +28,14 @@ class StepMode(str, Enum):
 
 
 class GainMode(str, Enum):
-    """How many learning gains a QNILC step has: one (the paper), one per band, one per channel."""
+    """How many learning gains a QNILC step has: one (the paper), one per band, one per channel,
+    or ``local``: one per time window (or per response channel and window), applied to the error
+    before Z (:mod:`.localgain`)."""
 
     GLOBAL = "global"
     BAND = "band"
     CHANNEL = "channel"
+    LOCAL = "local"
 
 
 class Estimating(str, Enum):
@@ -113,6 +118,24 @@ class QnilcOptions:
         The initial 10 % playout is the first estimating playout (along Z r from rest).
     second_secant : bool
         The estimating pair updates the impedance too.
+    complex_gain : bool
+        ``global``/``band``: the gain is complex, as eq 20 states (alpha in C): a gain and a
+        phase per band, the complex line search of eq 21 on the measured pair.
+    gain_window_s : float
+        ``gain_mode=local``: spacing of the gain windows' centres is half of this, s.
+    local_per_channel : bool
+        ``gain_mode=local``: a gain per response channel and window instead of one per window
+        (measured: a trap on coupled rigs, see :mod:`.localgain`).
+    backtrack : bool
+        After a rejected step that its own hindsight gain could not rescue, halve the step along
+        the same direction (Armijo-style backtracking) instead of stopping; stop only when a
+        step halved ``max_halvings`` times still increases the error (no descent along Z e).
+    max_halvings : int
+        ``backtrack``: how often a step may be halved.
+    secant_memory : int
+        > 0: the multisecant step (:mod:`.secant`) over the last this many playout pairs.
+    secant_ridge : float
+        Ridge weight of the multisecant least squares, relative to the mean pair energy.
     """
 
     step: float = 0.1
@@ -128,6 +151,13 @@ class QnilcOptions:
     adaptive_tolerance: float = 0.25
     initial_estimate: bool = False
     second_secant: bool = False
+    complex_gain: bool = False
+    gain_window_s: float = 2.0
+    local_per_channel: bool = False
+    backtrack: bool = False
+    max_halvings: int = 4
+    secant_memory: int = 0
+    secant_ridge: float = 1e-2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "step_mode", _enum(StepMode, "step_mode", self.step_mode))
@@ -141,6 +171,12 @@ class QnilcOptions:
         _check("broyden_trust", self.broyden_trust > 0, self.broyden_trust)
         _check("adaptive_tolerance", _finite(self.adaptive_tolerance) and self.adaptive_tolerance > 0,
                self.adaptive_tolerance)
+        _check("gain_window_s", _finite(self.gain_window_s) and self.gain_window_s > 0, self.gain_window_s)
+        _check("max_halvings", isinstance(self.max_halvings, (int, np.integer)) and 0 <= self.max_halvings <= 20,
+               self.max_halvings)
+        _check("secant_memory", isinstance(self.secant_memory, (int, np.integer)) and 0 <= self.secant_memory <= 32,
+               self.secant_memory)
+        _check("secant_ridge", _finite(self.secant_ridge) and self.secant_ridge > 0, self.secant_ridge)
         bands = self.gain_bands
         _check("gain_bands", len(bands) >= 2 and all(map(_finite, bands)) and all(np.diff(bands) > 0), bands)
 
@@ -156,7 +192,12 @@ class QnilcOptions:
 _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, broyden_trust=0.25)
 
 #: Named QNILC presets, measured by scripts/benchmark_convergence (README: "Classical ILC and
-#: QNILC: measured"). ``paper`` is the method as printed; ``fast`` is the default.
+#: QNILC: measured"). ``paper`` is the method as printed; ``complex-band`` is the default: the
+#: ``fast`` schedule (no estimating playouts: the initial playout and then every step measure
+#: the next gain in hindsight) with a complex gain per band (eq 20 takes alpha in C: a gain
+#: and a phase per band 0-1-3-8-16-50 Hz) and backtracking after a rejected step. ``complex``
+#: (one complex gain), ``local`` (a gain per time window, :mod:`.localgain`) and ``secant``
+#: (the multisecant step, :mod:`.secant`) are what else was tried, kept as options.
 QNILC_PRESETS: dict[str, QnilcOptions] = {
     "paper": QnilcOptions(),
     "safe": _SAFE,
@@ -166,8 +207,16 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
     "adaptive": replace(_SAFE, estimating=Estimating.ADAPTIVE),
     "fast": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT),
     "fast-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND),
+    "secant": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, secant_memory=3,
+                      backtrack=True),
+    "local": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.LOCAL,
+                     backtrack=True),
+    "complex": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, complex_gain=True,
+                       backtrack=True),
+    "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
+                            complex_gain=True, backtrack=True),
 }
-DEFAULT_PRESET = "fast"
+DEFAULT_PRESET = "complex-band"
 
 
 @dataclass(frozen=True)
@@ -181,7 +230,7 @@ class CampaignConfig:
     gain : float
         Classical learning gain alpha (eq 3).
     qnilc : QnilcOptions
-        The QNILC options; :data:`QNILC_PRESETS` holds the named ones (default ``fast``).
+        The QNILC options; :data:`QNILC_PRESETS` holds the named ones (default ``complex-band``).
     max_iterations : int
         Iteration playouts after the initial one (k = 1 .. max_iterations).
     tolerance_pct : float
@@ -200,6 +249,9 @@ class CampaignConfig:
         Tapered lead-in and lead-out of every drive, s.
     seed : int
         Seed of the identification noise.
+    signoff : SignOff
+        Further sign-off criteria (per-channel tolerances, damage and peak ratio bands); the
+        campaign stops when all of them and ``tolerance_pct`` hold (:mod:`.signoff`).
     """
 
     method: str = "qnilc"
@@ -217,8 +269,16 @@ class CampaignConfig:
     rcond: float = 1e-3
     lead_s: float = 1.0
     seed: int = 0
+    signoff: SignOff = field(default_factory=SignOff)
 
     def __post_init__(self) -> None:
+        if isinstance(self.signoff, dict):
+            try:
+                object.__setattr__(self, "signoff", SignOff.from_dict(self.signoff))
+            except (SignOffError, TypeError) as exc:
+                raise CampaignError(str(exc)) from None
+        if not isinstance(self.signoff, SignOff):
+            raise CampaignError(f"signoff: expected SignOff, got {type(self.signoff).__name__}")
         if self.method not in METHODS:
             raise CampaignError(f"method: must be one of {', '.join(METHODS)}, got {_plain(self.method)}")
         if not isinstance(self.qnilc, QnilcOptions):
@@ -257,7 +317,7 @@ class CampaignConfig:
         out: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, QnilcOptions):
+            if isinstance(v, (QnilcOptions, SignOff)):
                 v = v.as_dict()
             elif isinstance(v, tuple):
                 v = list(v)

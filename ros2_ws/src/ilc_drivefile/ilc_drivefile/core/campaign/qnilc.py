@@ -8,10 +8,14 @@ One step from the accepted iteration (u_k, y_k):
    last step measured in hindsight (``estimating`` adaptive/hindsight);
 3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
    the total error is rejected (counted ``rejected``), Z learns from it, and it is replayed
-   with the gain the rejected playout itself measured (at most three plays);
+   with the gain the rejected playout itself measured (at most three plays); with
+   ``backtrack`` a further rejection halves the step along the same direction, and only a
+   step halved ``max_halvings`` times that still increases the error ends the campaign
+   ("no descent");
 4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19).
 
-The gain modes (one gain, per band, per channel) are the :class:`GainRule` below.
+The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
+(a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`.
 """
 from __future__ import annotations
 
@@ -22,17 +26,35 @@ import numpy as np
 from ..ilc import apply_gains, band_lines, gains_from_pair, search_direction
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .context import CampaignContext
+from .localgain import LocalGainRule
 from .state import CampaignState
 from .strategy import Outcome, PlayoutRequest, scaled_request
 
 MAX_PLAYS_PER_STEP = 3
 
 
+def clip_gains(gains: np.ndarray, max_gain: float) -> np.ndarray:
+    """Gains clipped to [0, max_gain]; a complex gain to |alpha| <= max_gain and Re alpha >= 0
+    (a gain that would turn the step backwards is no descent)."""
+    if not np.iscomplexobj(gains):
+        return np.clip(gains, 0.0, max_gain)
+    mag = np.abs(gains)
+    g = np.where(mag > max_gain, gains * max_gain / np.maximum(mag, 1e-300), gains)
+    return np.where(g.real > 0, g, 0.0)
+
+
+def positive(gains: np.ndarray) -> np.ndarray:
+    """Where a (real or complex) gain steps forwards."""
+    return np.real(gains) > 0
+
+
 class GainRule:
     """Measuring gains along a played direction (eq 26, generalised) and applying them (eq 14)."""
 
-    def __init__(self, mode: GainMode, ctx: CampaignContext, bands: tuple[float, ...], max_gain: float) -> None:
+    def __init__(self, mode: GainMode, ctx: CampaignContext, bands: tuple[float, ...], max_gain: float,
+                 complex_gain: bool = False) -> None:
         self.mode = GainMode(mode)
+        self.complex_gain = bool(complex_gain) and self.mode in (GainMode.GLOBAL, GainMode.BAND)
         self.band_index = (band_lines(ctx.num_samples, ctx.sample_rate, list(bands))
                            if self.mode is GainMode.BAND else None)
         self.weights = ctx.weights
@@ -40,12 +62,17 @@ class GainRule:
 
     def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray) -> np.ndarray:
         """Gains along a direction from the response change ``increment`` that ``played`` x d caused."""
-        g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index)
-        return np.clip(np.nan_to_num(g, nan=0.0), 0.0, self.max_gain)
+        g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
+                            complex_gain=self.complex_gain)
+        return clip_gains(np.nan_to_num(g, nan=0.0), self.max_gain)
 
     def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step alpha d."""
         return apply_gains(direction, gains, mode=self.mode.value, band_index=self.band_index)
+
+    def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
+        """The drive step of ``gains`` along ``direction`` (d = Z e here: the impedance is not needed)."""
+        return self.apply(direction, gains)
 
 
 class QnilcStrategy:
@@ -55,7 +82,11 @@ class QnilcStrategy:
 
     def __init__(self, options: QnilcOptions, ctx: CampaignContext) -> None:
         self.opt = options
-        self.rule = GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain)
+        self.local = options.gain_mode is GainMode.LOCAL
+        self.rule: GainRule | LocalGainRule = (
+            LocalGainRule(ctx, options.gain_window_s, options.max_gain, per_channel=options.local_per_channel)
+            if self.local
+            else GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain, options.complex_gain))
 
     # -- helpers ---------------------------------------------------------------------------
     def _broyden(self, state: CampaignState, drive_step: np.ndarray, response_step: np.ndarray) -> None:
@@ -67,7 +98,15 @@ class QnilcStrategy:
     def _step_request(self, state: CampaignState) -> PlayoutRequest:
         mem = state.memory
         assert state.drive is not None and mem.direction is not None and mem.gains is not None
-        return PlayoutRequest("iteration", state.iteration + 1, state.drive + self.rule.apply(mem.direction, mem.gains))
+        return PlayoutRequest("iteration", state.iteration + 1,
+                              state.drive + self.rule.step(state.impedance, mem.direction, mem.gains))
+
+    def _direction(self, ctx: CampaignContext, state: CampaignState, error: np.ndarray) -> np.ndarray:
+        """What a step's gains multiply: d = Z e (eqs 13-14), tapered; for local gains e itself."""
+        if self.local:
+            return error
+        assert state.impedance is not None
+        return search_direction(state.impedance, error) * ctx.taper[:, None]
 
     # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
@@ -81,10 +120,10 @@ class QnilcStrategy:
         if not self.opt.initial_estimate or not from_rest:
             return
         level = ctx.config.initial_level
-        d0 = search_direction(state.impedance, ctx.target_ext) * ctx.taper[:, None]
+        d0 = self._direction(ctx, state, ctx.target_ext)
         alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]))
         self._broyden(state, state.drive, state.response)
-        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, np.maximum(alpha - level, 0.0), alpha
+        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, clip_gains(alpha - level, self.opt.max_gain), alpha
 
     def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
                 scale: float) -> PlayoutRequest:
@@ -108,12 +147,12 @@ class QnilcStrategy:
         if mem.pending == "begin":                        # gains measured by the estimating playout
             return self._begin_step(state)
         mem.err_old = ctx.total_error(state.response)
-        mem.attempts = 0
+        mem.attempts = mem.halvings = 0
         if mem.plan_direction is not None:
             mem.direction, mem.gains, mem.equiv = mem.plan_direction, mem.plan_gains, mem.plan_equiv
             mem.plan_direction = mem.plan_gains = mem.plan_equiv = None
         else:
-            mem.direction = search_direction(state.impedance, ctx.error(state.response)) * ctx.taper[:, None]
+            mem.direction = self._direction(ctx, state, ctx.error(state.response))
             if mem.prior is None:
                 lam = self.opt.step
                 if self.opt.step_mode is StepMode.ERROR_SCALED:
@@ -126,7 +165,7 @@ class QnilcStrategy:
     def _begin_step(self, state: CampaignState) -> Optional[PlayoutRequest]:
         mem = state.memory
         assert mem.gains is not None
-        if not np.any(mem.gains > 0):
+        if not np.any(positive(mem.gains)):
             mem.pending = ""
             state.finish("no descent: the estimated gain is zero")
             return None
@@ -162,22 +201,46 @@ class QnilcStrategy:
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
         self._broyden(state, request.drive - state.drive, dy)   # eq 19: learn from every step played
         if not accepted:
-            # replay along the same direction with the gains the rejected playout measured
-            if not np.any(hindsight > 0) or mem.attempts >= MAX_PLAYS_PER_STEP:
-                mem.pending = ""
-                state.finish("safeguard: the rejected steps all increased the error")
-            else:
-                mem.equiv = mem.equiv * hindsight / np.where(mem.gains > 0, mem.gains, 1.0)
-                mem.gains = hindsight
+            self._after_rejection(state, hindsight)
             return Outcome("rejected")
-        gain = float(np.mean(mem.equiv))
-        ratio = hindsight / np.where(mem.gains > 0, mem.gains, np.inf)
+        gain = float(np.mean(np.abs(mem.equiv)))
+        ratio = hindsight / np.where(positive(mem.gains), mem.gains, np.inf)
         confirmed = bool(np.all(np.abs(ratio - 1.0) < self.opt.adaptive_tolerance))
         keep = (self.opt.estimating is Estimating.HINDSIGHT
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
-        mem.prior = np.clip(mem.equiv * ratio, 0.0, self.opt.max_gain) if keep else None
+        mem.prior = clip_gains(mem.equiv * ratio, self.opt.max_gain) if keep else None
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
 
+    def _after_rejection(self, state: CampaignState, hindsight: np.ndarray) -> None:
+        """The safeguard rejected a step: replay it with the gains it measured, or backtrack.
+
+        The first replay plays the hindsight gains of the rejected playout (eq 26 on the played
+        pair). Without ``backtrack`` the campaign stops after three plays; with it, a further
+        rejection halves the step along the same direction (Armijo backtracking on the total
+        error), and only a step halved ``max_halvings`` times that still increases the error
+        ends the campaign: along Z e no descent is measurable.
+        """
+        mem = state.memory
+        assert mem.gains is not None and mem.equiv is not None
+        usable = bool(np.any(positive(hindsight)))
+        if usable and mem.attempts == 1:
+            mem.equiv = mem.equiv * hindsight / np.where(positive(mem.gains), mem.gains, 1.0)
+            mem.gains = hindsight
+            return
+        if not self.opt.backtrack:
+            if not usable or mem.attempts >= MAX_PLAYS_PER_STEP:
+                mem.pending = ""
+                state.finish("safeguard: the rejected steps all increased the error")
+            else:
+                mem.equiv = mem.equiv * hindsight / np.where(positive(mem.gains), mem.gains, 1.0)
+                mem.gains = hindsight
+            return
+        if mem.halvings >= self.opt.max_halvings:
+            mem.pending = ""
+            state.finish(f"no descent: the step along Z e, halved {mem.halvings} times, still increased the error")
+            return
+        mem.halvings += 1
+        mem.gains, mem.equiv = 0.5 * mem.gains, 0.5 * mem.equiv
 
