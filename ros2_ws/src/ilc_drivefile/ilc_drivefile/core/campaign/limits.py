@@ -59,6 +59,11 @@ class LimitGuard:
         self.response_limits = _limits(response_limits)
         self._frf_lines: Optional[np.ndarray] = None
 
+    @property
+    def needs_estimate(self) -> bool:
+        """Response limits are known but the FRF to predict the response is not yet."""
+        return self.response_limits is not None and self._frf_lines is None
+
     def use_estimate(self, estimate: FrfEstimate, sample_rate: float, num_samples: int,
                      band: tuple[float, float]) -> None:
         """G on the record's lines up to the band's upper edge (zero above), for the prediction."""
