@@ -95,8 +95,13 @@ def test_found_when_installed_as_a_zip(tmp_path):
     assert "5376" in out.stdout
 
 
-def test_setup_installs_the_data_file():
-    assert '"ilc_drivefile.data": ["default_target.rsp"]' in (PKG / "setup.py").read_text()
+def test_the_installed_package_holds_the_data_file():
+    """The package as colcon installed it (first on the path) ships the target file."""
+    from importlib import resources
+    import ilc_drivefile
+    assert "install" in ilc_drivefile.__file__
+    ref = resources.files("ilc_drivefile.data").joinpath("default_target.rsp")
+    assert ref.is_file() and ref.read_bytes()[:6] == b"FORMAT"
 
 
 def test_iso8608_profile_level():

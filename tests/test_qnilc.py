@@ -123,6 +123,6 @@ def test_error_never_increases_between_accepted_iterations_on_a_linear_plant(var
     res = run_campaign(rig, target, cfg, keep_histories=True)
     assert not res.failed, res.stop_reason
     w = 1.0 / np.sqrt(np.mean(target ** 2, axis=0))
-    total = [np.sum(((target - r.response) * w) ** 2) for r in res.iterations if r.accepted]
+    total = [np.sum(((target - r.response) * w) ** 2) for r in res.iterations]
     assert len(total) >= 3
     assert np.all(np.diff(total) <= 1e-12 * total[0]), total

@@ -6,12 +6,15 @@ shape (L, N, M) for an impedance mapping M response channels to N drive channels
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .impedance import Impedance
+
+class RecordOperator(Protocol):
+    """A per-line operator applied to whole records, e.g. :class:`~ilc_drivefile.core.impedance.Impedance`."""
+
+    def apply(self, x: np.ndarray) -> np.ndarray: ...
 
 
 def apply_lines(lines: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -42,10 +45,11 @@ def line_matvec(lines: np.ndarray, vectors: np.ndarray, block: int = 16384) -> n
     return out
 
 
-def search_direction(impedance: "np.ndarray | Impedance", error: np.ndarray) -> np.ndarray:
+def search_direction(impedance: "np.ndarray | RecordOperator", error: np.ndarray) -> np.ndarray:
     """Search direction d_k = Z_k e_k (paper eqs 13-14; the classical correction of eq 3).
 
-    ``impedance`` is an :class:`~ilc_drivefile.core.impedance.Impedance` or per-line matrices
+    ``impedance`` is an :class:`~ilc_drivefile.core.impedance.Impedance` (any
+    :class:`RecordOperator`) or per-line matrices
     (L, N, M) on the record's first L FFT lines.
     """
     if isinstance(impedance, np.ndarray):
@@ -53,7 +57,7 @@ def search_direction(impedance: "np.ndarray | Impedance", error: np.ndarray) -> 
     return impedance.apply(error)
 
 
-def classical_update(drive: np.ndarray, impedance_lines: "np.ndarray | Impedance", error: np.ndarray,
+def classical_update(drive: np.ndarray, impedance_lines: "np.ndarray | RecordOperator", error: np.ndarray,
                      gain: float, taper: np.ndarray | None = None) -> np.ndarray:
     """Classical offline ILC: u_{k+1} = u_k + alpha Z e_k (paper eq 3).
 

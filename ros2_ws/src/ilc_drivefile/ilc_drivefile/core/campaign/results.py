@@ -2,18 +2,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Optional
+from typing import Any, Optional
 
 import numpy as np
 
 from ..frf import FrfEstimate
 from .config import CampaignConfig
-
-if TYPE_CHECKING:  # only for annotations: the state module imports this one
-    from .state import CampaignState
-
-#: the purposes a playout is counted under ("rejected": an iteration the safeguard rejected)
-PURPOSES = ("identification", "initial", "estimating", "iteration", "rejected")
+from .state import PURPOSES, CampaignState
 
 
 def playouts_total(playouts: dict[str, int]) -> int:
@@ -127,7 +122,7 @@ class Observer:
 
     def iteration_done(self, record: IterationRecord, converged: bool) -> None: ...
 
-    def checkpoint(self, state: "CampaignState") -> None:
+    def checkpoint(self, state: CampaignState) -> None:
         """The campaign state after a playout: enough to continue exactly from here."""
 
     def step_limited(self, purpose: str, iteration: int, limit: Any, channel: str) -> None:
@@ -165,7 +160,7 @@ class Observers(Observer):
     def iteration_done(self, record: IterationRecord, converged: bool) -> None:
         self._call("iteration_done", record, converged)
 
-    def checkpoint(self, state: "CampaignState") -> None:
+    def checkpoint(self, state: CampaignState) -> None:
         self._call("checkpoint", state)
 
     def step_limited(self, purpose: str, iteration: int, limit: Any, channel: str) -> None:

@@ -21,9 +21,10 @@ from ..atomic import atomic_open
 from ..frf import FrfEstimate
 from ..impedance import Impedance
 from .config import CampaignConfig
-from .results import PURPOSES
 
 FORMAT = "ilc_drivefile.campaign_state/1"
+#: the purposes a playout is counted under ("rejected": an iteration the safeguard rejected)
+PURPOSES = ("identification", "initial", "estimating", "iteration", "rejected")
 PHASES = ("identify", "initial", "iterate", "done")
 
 
