@@ -203,3 +203,29 @@ def test_what_only_the_rig_makes_impossible_is_refused_before_a_run_exists(ros, 
     lines = err.getvalue().splitlines()
     assert len(lines) == 1 and word in lines[0] and "np." not in lines[0], lines
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_csv_target_without_time_column_needs_sample_rate(ros, tmp_path):
+    """A CSV of channels only is refused without ``sample_rate:=`` (naming it) and used with it."""
+    import io
+
+    from ilc_drivefile.core.targets import default_target
+    from ilc_drivefile.iterate import run_iterate
+    from ilc_drivefile.node import IlcNode
+
+    t = default_target()
+    csv = tmp_path / "no_time.csv"
+    lines = [",".join(f"{n} [{u}]" for n, u in zip(t.channel_names, t.units))]
+    lines += [",".join(repr(float(v)) for v in row) for row in t.data[:2048]]
+    csv.write_text("\n".join(lines) + "\n")
+    for k, (params, code) in enumerate((([], 2), ([Parameter("sample_rate", value=256)], 0))):
+        ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_csv_{k}", parameter_overrides=[
+            Parameter("target_file", value=str(csv)), Parameter("output_dir", value=str(tmp_path / f"runs{k}")),
+            Parameter("identification_s", value=32.0), Parameter("nfft", value=256), *params]))
+        ilc.rig = InProcessRig(nan_at=-1)
+        out, err = io.StringIO(), io.StringIO()
+        assert run_iterate(ilc, out, err=err) == code, err.getvalue()
+        if code == 2:
+            (line,) = err.getvalue().splitlines()
+            assert "no_time.csv" in line and "sample_rate" in line
+            assert not (tmp_path / f"runs{k}").exists()
