@@ -203,3 +203,16 @@ def test_decode_functions_take_the_guard_too():
         rpc3.decode_rpc3(rpc3.encode_rpc3(th), max_bytes=100)
     with pytest.raises(InputError, match="length"):
         csvio.decode_csv(csvio.encode_csv(th), max_bytes=100)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_fifo_or_a_device_is_refused_without_reading_it(tmp_path, kind):
+    """A FIFO would block the reader forever and /dev/zero or /dev/urandom never end."""
+    import os
+    path = tmp_path / f"target_{kind}.csv"
+    if kind == "fifo":
+        os.mkfifo(path)
+    else:
+        path.symlink_to("/dev/zero")
+    with pytest.raises(InputError, match=f"{path.name}: file: is a (FIFO|device), not a regular file"):
+        read_time_history(path)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import stat
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import BinaryIO
@@ -98,6 +99,15 @@ def open_input(path: str | os.PathLike[str]) -> Iterator[tuple[str, BinaryIO, in
         The path as a string (the ``source`` of messages), the open binary file and its size.
     """
     source = os.fspath(path)
+    try:
+        mode = os.stat(source).st_mode
+    except OSError as exc:
+        raise InputError(source, "file", exc.strerror or str(exc)) from None
+    if not stat.S_ISREG(mode):
+        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "not a regular file")
+        raise InputError(source, "file", f"is {kind}, not a regular file" if kind.startswith("a ") else kind)
     try:
         fh = open(source, "rb")  # noqa: SIM115 - closed below
     except OSError as exc:
