@@ -31,7 +31,7 @@ import numpy as np
 
 from .atomic import atomic_write_bytes
 from .frf import FrfEstimate
-from .records import InputError
+from .records import InputError, check_regular_file
 
 FRF_FORMAT = "ilc_drivefile.frf/1"
 
@@ -65,11 +65,10 @@ def write_frf(path: str | os.PathLike[str], f: FrfFile) -> None:
 def read_frf(path: str | os.PathLike[str]) -> FrfFile:
     """Read an FRF file; InputError (one line naming the file and the field) if it is not one."""
     source = os.fspath(path)
+    check_regular_file(source)
     try:
         with np.load(source, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise InputError(source, "file", "No such file or directory") from None
     except Exception as exc:  # zip or npy format errors of any kind
         raise InputError(source, "file", f"not an FRF file (.npz): {type(exc).__name__}") from None
     if str(arrays.get("format", "")) != FRF_FORMAT:

@@ -84,6 +84,22 @@ def leading_bytes(buf: bytes, count: int = 8) -> str:
     return shown + (" ..." if len(buf) > count else "")
 
 
+def check_regular_file(source: str) -> None:
+    """InputError (field ``file``) unless ``source`` is a regular file (or a link to one).
+
+    A FIFO would block a reader for ever, a device such as /dev/zero never ends.
+    """
+    try:
+        mode = os.stat(source).st_mode
+    except OSError as exc:
+        raise InputError(source, "file", exc.strerror or str(exc)) from None
+    if not stat.S_ISREG(mode):
+        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "something else")
+        raise InputError(source, "file", f"is {kind}, not a regular file")
+
+
 @contextlib.contextmanager
 def open_input(path: str | os.PathLike[str]) -> Iterator[tuple[str, BinaryIO, int]]:
     """Open a file for reading; ``InputError`` (field ``file``) if it cannot be opened.
@@ -99,15 +115,7 @@ def open_input(path: str | os.PathLike[str]) -> Iterator[tuple[str, BinaryIO, in
         The path as a string (the ``source`` of messages), the open binary file and its size.
     """
     source = os.fspath(path)
-    try:
-        mode = os.stat(source).st_mode
-    except OSError as exc:
-        raise InputError(source, "file", exc.strerror or str(exc)) from None
-    if not stat.S_ISREG(mode):
-        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
-                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
-                else "not a regular file")
-        raise InputError(source, "file", f"is {kind}, not a regular file" if kind.startswith("a ") else kind)
+    check_regular_file(source)
     try:
         fh = open(source, "rb")  # noqa: SIM115 - closed below
     except OSError as exc:
