@@ -72,6 +72,24 @@ class RigInfo:
                    kernel=str(getattr(st, "kernel", "")))
 
 
+def check_rig_info(info: RigInfo) -> None:
+    """RigError unless the rig's status describes a rig one can iterate on."""
+    problems = []
+    if not (np.isfinite(info.sample_rate) and info.sample_rate > 0):
+        problems.append(f"sample rate {info.sample_rate!r}")
+    for what, names, units, limits in (("drive", info.drive_channels, info.drive_units, info.drive_limits),
+                                       ("response", info.response_channels, info.response_units,
+                                        info.response_limits)):
+        if not names or len(set(names)) != len(names):
+            problems.append(f"{what} channels {names!r} (none, or not unique)")
+        elif len(units) != len(names) or limits.size not in (0, len(names)):
+            problems.append(f"{len(names)} {what} channels with {len(units)} units and {limits.size} limits")
+        elif limits.size and not np.all(np.isfinite(limits) & (limits > 0)):
+            problems.append(f"{what} limits {limits.tolist()!r}")
+    if problems:
+        raise RigError(f"rig {info.name!r} publishes an unusable status: {'; '.join(problems)}")
+
+
 def status_namespaces(node: Node) -> list[str]:
     """Namespaces with a ``rig/status`` topic of type rig_msgs/RigStatus ("" for the root)."""
     suffix = "/" + STATUS_TOPIC
@@ -237,8 +255,10 @@ class RosRig:
             if time.monotonic() > deadline:
                 raise RigError(f"no rig: nobody subscribes to {self.pub_drive.topic_name} within {timeout_s:g} s")
             time.sleep(0.05)
+        info = RigInfo.from_status(st, self.connected_namespace or "")
+        check_rig_info(info)
         with self._cond:
-            self.info = RigInfo.from_status(st, self.connected_namespace or "")
+            self.info = info
             self.heartbeat.beat(getattr(st, "status_period", 0.0))
         return self.info
 
