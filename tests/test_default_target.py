@@ -95,8 +95,8 @@ def test_found_when_installed_as_a_zip(tmp_path):
     assert "5376" in out.stdout
 
 
-def test_setup_installs_the_data_file():
-    assert '"ilc_drivefile.data": ["default_target.rsp"]' in (PKG / "setup.py").read_text()
+def test_setup_installs_the_data_files():
+    assert '"ilc_drivefile.data": ["default_target.rsp", "full_vehicle_target.rsp"]' in (PKG / "setup.py").read_text()
 
 
 def test_iso8608_profile_level():

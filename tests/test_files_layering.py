@@ -29,7 +29,8 @@ ALLOWED = {
     "files": {"records", "rpc3", "csvio"},
     "targets": {"records", "rpc3"},
 }
-SCRIPTS = [REPO / "scripts" / "road_target.py", REPO / "scripts" / "make_default_target",
+SCRIPTS = [REPO / "scripts" / "road_target.py", REPO / "scripts" / "vehicle_target.py",
+           REPO / "scripts" / "make_default_target",
            REPO / "scripts" / "benchmark_files"]
 
 
@@ -91,9 +92,9 @@ def test_each_module_imports_alone_in_a_fresh_interpreter(name):
     assert out.stdout.strip() == "False", f"importing {name} imports scipy"
 
 
-def test_targets_keeps_only_the_loader():
+def test_targets_keeps_only_the_loaders():
     names = {n.name for n in _tree(CORE / "targets.py").body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
-    assert names == {"default_target"}
+    assert names == {"default_target", "full_vehicle_target", "default_target_for"}
 
 
 def _functions(tree: ast.AST) -> list[ast.AST]:

@@ -6,7 +6,7 @@ setup(
     name=package_name,
     version="0.2.0",
     packages=find_packages(exclude=["test"]),
-    package_data={"rig_sim.core.kernel": ["suspension_kernel.c"]},
+    package_data={"rig_sim.core.kernel": ["suspension_kernel.c", "vehicle_kernel.c"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

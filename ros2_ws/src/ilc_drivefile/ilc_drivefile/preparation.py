@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 from rig_contract.codes import STATE_CODES
@@ -21,7 +21,7 @@ from .core.files import check_against_rig, read_time_history
 from .core.frf import FrfEstimate
 from .core.frf_file import check_frf_against_rig, read_frf
 from .core.records import InputError, TimeHistory
-from .core.targets import default_target
+from .core.targets import default_target_for
 from .parameters import PARAMETER_TABLE, IterateSettings, ParameterError, check_for_rig, settings_from_values
 from .ros_rig import RigError, RigInfo, RosRig
 from .rundir import CHECKPOINT, FRF_FILE, check_output_dir
@@ -48,10 +48,11 @@ class Prepared:
 MAX_TARGET_BYTES = 256 * 2**20
 
 
-def load_target(settings: IterateSettings) -> TimeHistory:
-    """The target file of the settings (RPC III or CSV), or the embedded default when empty."""
+def load_target(settings: IterateSettings, response_channels: Sequence[str] = ()) -> TimeHistory:
+    """The target file of the settings (RPC III or CSV), or, when empty, the embedded default
+    for a rig with these response channels (the full-vehicle target for the full vehicle)."""
     if not settings.target_file:
-        return default_target()
+        return default_target_for(response_channels)
     return read_time_history(settings.target_file, settings.sample_rate or None, max_bytes=MAX_TARGET_BYTES)
 
 
@@ -132,9 +133,11 @@ def prepare(rig: RosRig, settings: IterateSettings, stop: Any = None) -> Prepare
         except ValueError as exc:
             raise InputError(str(resume_dir / CHECKPOINT), "checkpoint", str(exc).split(": ", 1)[-1]) from None
         settings = resumed_settings(settings, extra.get("parameters", {}))
-    target = load_target(settings)
+    target = load_target(settings) if settings.target_file else None   # a bad file fails before the rig is waited for
     info = rig.wait_for_rig(settings.rig_timeout_s)
     check_rig_ready(rig)
+    if target is None:
+        target = load_target(settings, info.response_channels)
     target = check_against_rig(target, info.response_channels, info.sample_rate, settings.channel_mapping())
     check_for_rig(settings, info.sample_rate)
     digest = target_digest(target)

@@ -39,8 +39,8 @@ from std_srvs.srv import Trigger
 
 from .core.base import RigModel
 from .core.registry import make_rig
-from .node_params import (ParameterError, apply_limits, declare_settings, default_rig_name, optional_float,
-                          rig_kwargs)
+from .node_params import (ParameterError, apply_limits, check_channels, declare_settings, default_rig_name,
+                          optional_float, rig_kwargs)
 from .playout import BlockEvent, DriveRequest, Outcome, PlayoutController, PlayoutWorker, RigState
 from .stopping import stop_on_signals
 
@@ -109,6 +109,7 @@ class RigSimNode(Node):
                 model = make_rig(self.settings.rig, **rig_kwargs(self.settings))
             except ValueError as exc:
                 raise ParameterError("rig", str(exc)) from None
+            check_channels(model, self.settings)
         apply_limits(model, self.settings)
         return model
 

@@ -16,10 +16,11 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from .core.base import RigModel
-from .core.registry import DEFAULT_RIG, RIG_NAMES
+from .core.registry import DEFAULT_RIG, RIG_NAMES, canonical_rig_name
+from .core.scaled_linear import MAX_CHANNELS
 
 __all__ = ["ParameterError", "ParamSpec", "PARAMETERS", "NodeSettings", "declare_settings", "apply_limits",
-           "coerce", "rig_kwargs", "default_rig_name", "optional_float"]
+           "coerce", "rig_kwargs", "check_channels", "default_rig_name", "optional_float"]
 
 
 class ParameterError(ValueError):
@@ -50,6 +51,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("noise_pct", -1.0, "float", "transducer noise RMS, % of the model's full scale; < 0 = the "
                                           "model's default"),
     ParamSpec("seed", 0, "int", "seed of the measurement noise"),
+    ParamSpec("channels", 3, "int", f"drive/response channel pairs of rig linear (1-{MAX_CHANNELS}; 3 = the "
+                                    "benign 3x3 plant); the other rigs have fixed channels"),
     ParamSpec("block_size", 128, "int", "samples simulated and streamed per ForceBlock (>= 1)"),
     ParamSpec("status_period_s", 1.0, "float", "period of rig/status and /diagnostics, s (> 0)"),
     ParamSpec("abort_ramp_s", 0.25, "float", "after rig/abort the drive ramps to zero over this, s (>= 0)"),
@@ -103,6 +106,7 @@ class NodeSettings:
     real_time_factor: float
     noise_pct: float
     seed: int
+    channels: int
     block_size: int
     status_period_s: float
     abort_ramp_s: float
@@ -139,6 +143,8 @@ def declare_settings(node: Node) -> NodeSettings:
         raise ParameterError("status_period_s", f"must be > 0, got {s.status_period_s:g}")
     if s.abort_ramp_s < 0:
         raise ParameterError("abort_ramp_s", f"must be >= 0, got {s.abort_ramp_s:g}")
+    if not 1 <= s.channels <= MAX_CHANNELS:
+        raise ParameterError("channels", f"must be 1..{MAX_CHANNELS}, got {s.channels}")
     if s.rig_name != s.rig_name.strip():
         raise ParameterError("rig_name", f"has leading or trailing blanks: {s.rig_name!r}")
     return s
@@ -166,7 +172,7 @@ def apply_limits(model: RigModel, settings: NodeSettings) -> None:
 
 
 def rig_kwargs(settings: NodeSettings) -> dict[str, Any]:
-    """The model keyword arguments the parameters give (seed; noise_pct when >= 0).
+    """The model keyword arguments the parameters give (seed; noise_pct when >= 0; channels for ``linear``).
 
     Parameters
     ----------
@@ -181,7 +187,29 @@ def rig_kwargs(settings: NodeSettings) -> dict[str, Any]:
     kwargs: dict[str, Any] = {"seed": settings.seed}
     if settings.noise_pct >= 0:
         kwargs["noise_pct"] = settings.noise_pct
+    try:
+        linear = canonical_rig_name(settings.rig) == "linear"
+    except ValueError:      # an unknown rig: make_rig says so
+        linear = False
+    if linear:
+        kwargs["channels"] = settings.channels
     return kwargs
+
+
+def check_channels(model: RigModel, settings: NodeSettings) -> None:
+    """ParameterError when ``channels`` is set for a rig whose channels are fixed.
+
+    Parameters
+    ----------
+    model : RigModel
+        The model made from the parameters.
+    settings : NodeSettings
+        The node's parameters (``channels`` = 3, the default, or the model's own count is accepted).
+    """
+    n = len(model.drives)
+    if settings.channels not in (3, n):
+        raise ParameterError("channels", f"{settings.channels} given, but rig {model.name!r} has {n} fixed "
+                                         "channels (channels applies to rig linear)")
 
 
 def default_rig_name(namespace: str, model_name: str, given: str = "") -> str:

@@ -1,22 +1,54 @@
 """The one registry of rig models: a name (the node's ``rig`` parameter) -> a model.
 
 ``suspension`` (the physically based default, alias ``mcpherson``), ``linear`` (a benign
-linear 3x3 plant) and ``published`` (the paper's eqs 30-38, stabilised).
+linear plant: 3x3 by default, ``channels=N`` for N channels), ``published`` (the paper's
+eqs 30-38, stabilised) and ``full_vehicle`` (four suspension corners coupled through the
+vehicle body, 12 channels; alias ``vehicle``).
 """
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 from .base import RigModel
 from .published import benign_linear_rig, published_rig
+from .scaled_linear import MultiChannelLinearRig
 from .suspension import SuspensionRig
+from .vehicle import FullVehicleRig
 
-__all__ = ["RIG_NAMES", "DEFAULT_RIG", "RIG_ALIASES", "make_rig", "canonical_rig_name"]
+__all__ = ["RIG_NAMES", "DEFAULT_RIG", "RIG_ALIASES", "make_rig", "canonical_rig_name", "linear_rig"]
+
+
+def linear_rig(*, channels: int = 3, sample_rate: float = 256.0, noise_pct: float = 0.02,
+               seed: Optional[int] = 0) -> RigModel:
+    """The ``linear`` rig: the benign 3x3 plant, or an N-channel one for scale runs.
+
+    Parameters
+    ----------
+    channels : int
+        3 (default): :func:`rig_sim.core.published.benign_linear_rig`; any other N >= 1:
+        :class:`rig_sim.core.scaled_linear.MultiChannelLinearRig`.
+    sample_rate : float
+        Hz.
+    noise_pct : float
+        Transducer noise RMS, % of 5 kN.
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    RigModel
+        The plant; ValueError for a channel count below 1.
+    """
+    if channels == 3 and not isinstance(channels, bool):
+        return benign_linear_rig(sample_rate=sample_rate, noise_pct=noise_pct, seed=0 if seed is None else seed)
+    return MultiChannelLinearRig(channels=channels, sample_rate=sample_rate, noise_pct=noise_pct, seed=seed)
+
 
 _FACTORIES: dict[str, Callable[..., RigModel]] = {
     "suspension": SuspensionRig,
-    "linear": benign_linear_rig,
+    "linear": linear_rig,
     "published": published_rig,
+    "full_vehicle": FullVehicleRig,
 }
 
 #: the rig names, the default first
@@ -24,7 +56,8 @@ RIG_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 #: the default rig
 DEFAULT_RIG: str = RIG_NAMES[0]
 #: other accepted spellings -> the rig's name
-RIG_ALIASES: dict[str, str] = {"mcpherson": "suspension", "default": DEFAULT_RIG}
+RIG_ALIASES: dict[str, str] = {"mcpherson": "suspension", "default": DEFAULT_RIG, "vehicle": "full_vehicle",
+                               "full-vehicle": "full_vehicle"}
 
 
 def canonical_rig_name(name: str) -> str:

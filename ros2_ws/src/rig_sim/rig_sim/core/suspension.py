@@ -64,7 +64,41 @@ from .base import BlockTrip, ChannelSpec, Playout, RigModel
 from .kernel import NSTATE, kernel_backend, simulate
 from .params import SuspensionParams, param_vector
 
-__all__ = ["SuspensionParams", "SuspensionRig", "SuspensionPlayout", "kernel_backend"]
+__all__ = ["SuspensionParams", "SuspensionRig", "SuspensionPlayout", "kernel_backend", "interpolate_drive"]
+
+
+def interpolate_drive(drive: np.ndarray, start: int, stop: int, upsample: int,
+                      mm_columns: tuple[int, ...]) -> np.ndarray:
+    """Drive samples [start, stop) as controller-rate commands, mm columns in m.
+
+    Parameters
+    ----------
+    drive : ndarray
+        The whole drive, samples x channels.
+    start, stop : int
+        The block.
+    upsample : int
+        Controller steps per drive sample.
+    mm_columns : tuple of int
+        The displacement channels (mm in the file, m for the kernel).
+
+    Returns
+    -------
+    ndarray
+        (stop - start) * upsample x channels: linear interpolation between file samples
+        (towards sample ``stop`` when there is one, held at the last sample of the drive),
+        exactly the rows of the whole drive's interpolation.
+    """
+    L = upsample
+    end = min(stop + 1, drive.shape[0])
+    t = np.arange(start * L, stop * L) / L
+    idx = np.arange(start, end)
+    cmd = np.empty(((stop - start) * L, drive.shape[1]))
+    for c in range(drive.shape[1]):
+        cmd[:, c] = np.interp(t, idx, drive[start:end, c])
+    for c in mm_columns:
+        cmd[:, c] *= 1e-3
+    return cmd
 
 
 class SuspensionRig(RigModel):
@@ -189,15 +223,7 @@ class SuspensionRig(RigModel):
             sample ``stop`` when there is one, held at the last sample of the drive), exactly
             the rows of the whole drive's interpolation.
         """
-        L = self.upsample
-        end = min(stop + 1, drive.shape[0])
-        t = np.arange(start * L, stop * L) / L
-        idx = np.arange(start, end)
-        cmd = np.empty(((stop - start) * L, 3))
-        for c in range(3):
-            cmd[:, c] = np.interp(t, idx, drive[start:end, c])
-        cmd[:, 2] *= 1e-3
-        return cmd
+        return interpolate_drive(drive, start, stop, self.upsample, (2,))
 
     def noise(self, n: int) -> np.ndarray:
         """The next samples of transducer noise from the rig's generator.

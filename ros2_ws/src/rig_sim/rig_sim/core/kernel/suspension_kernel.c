@@ -84,12 +84,14 @@
 static double orif(double d, double eps) { return d / sqrt(sqrt(d * d + eps * eps)); }
 static double clamp1(double u) { return u > 1.0 ? 1.0 : (u < -1.0 ? -1.0 : u); }
 
-/* Time derivative of the continuous states (0..15) with the valve command u held.
-   aux: 0-2 acceleration, 3-5 spindle force (preload removed), 6-8 load-cell force,
-   9-11 piston displacement. */
-static void deriv(const double *s, const double *u, const double *p, double *ds, double *aux)
+/* Forces of the suspension on the spindle, R = (rx, ry, rz) [N] (the body gets +R at the
+   corner), and ds[15], the strut force's rate.  The suspension deflects with the spindle's
+   motion relative to the body attachment: b = (displacement x y z, velocity x y z) of the
+   attachment in the corner's axes, or NULL for a body fixed on the fixture (this rig). */
+static void corner_suspension(const double *s, const double *b, const double *p, double *ds, double *R)
 {
-    const double x = s[0], y = s[1], z = s[2], vx = s[3], vy = s[4], vz = s[5];
+    double x = s[0], y = s[1], z = s[2], vx = s[3], vy = s[4], vz = s[5];
+    if (b) { x -= b[0]; y -= b[1]; z -= b[2]; vx -= b[3]; vy -= b[4]; vz -= b[5]; }
     double dxk = AX1 + 2.0 * AX2 * z, dyk = AY1 + 2.0 * AY2 * z;
     double ex = x - (AX1 * z + AX2 * z * z), ey = y - (AY1 * z + AY2 * z * z);
     double evx = vx - dxk * vz, evy = vy - dyk * vz;
@@ -121,8 +123,17 @@ static void deriv(const double *s, const double *u, const double *p, double *ds,
     }
     rz += MR * fs;
     rz -= rx * dxk + ry * dyk;
-    double R[3] = {rx, ry, rz};
+    R[0] = rx; R[1] = ry; R[2] = rz;
+}
 
+/* The rig side of the corner with the valve command u held and the suspension forces R:
+   actuators (links, valves, oil columns, spools) and the spindle's motion; rates of states
+   0..14.  aux: 0-2 acceleration, 3-5 spindle force (preload removed), 6-8 load-cell force,
+   9-11 piston displacement. */
+static void corner_motion(const double *s, const double *u, const double *p, const double *R,
+                          double *ds, double *aux)
+{
+    const double x = s[0], y = s[1], z = s[2], vx = s[3], vy = s[4], vz = s[5];
     double Sx = sqrt(L(0) * L(0) - y * y - z * z);
     double Sy = sqrt(L(1) * L(1) - x * x - z * z);
     double Sz = sqrt(L(2) * L(2) - x * x - y * y);
@@ -152,6 +163,48 @@ static void deriv(const double *s, const double *u, const double *p, double *ds,
     }
 }
 
+/* Time derivative of the continuous states (0..15) of the corner on its fixture. */
+static void deriv(const double *s, const double *u, const double *p, double *ds, double *aux)
+{
+    double R[3];
+    corner_suspension(s, 0, p, ds, R);
+    corner_motion(s, u, p, R, ds, aux);
+}
+
+/* The discrete PID of the three actuators (one-sample computation delay): c = this step's
+   command (N, N, m), aux from the derivative at the step's start; updates the controller
+   states of s (16-24, 28-30) and returns the new valve command in unew (held next step).
+   Measurement = load-cell force (x, y) or piston displacement (z). */
+static void corner_pid(const double *c, double *s, const double *aux, const double *p, double *unew)
+{
+    const double dt = DT;
+    int i;
+    for (i = 0; i < 3; i++) {
+        double meas = (i < 2) ? aux[6 + i] : aux[9 + i];
+        double e = c[i] - meas;
+        double dfl = AD * s[19 + i] + (1.0 - AD) * (-(meas - s[22 + i]) / dt);
+        double dc = (c[i] - s[28 + i]) / dt;
+        double ur = KP(i) * e + s[16 + i] + KD(i) * dfl + KF(i) * dc;
+        if ((ur < 1.0 && ur > -1.0) || (ur >= 1.0 && e < 0.0) || (ur <= -1.0 && e > 0.0))
+            s[16 + i] += KI(i) * e * dt;
+        unew[i] = clamp1(ur);
+        s[19 + i] = dfl;
+        s[22 + i] = meas;
+        s[28 + i] = c[i];
+    }
+}
+
+/* Spool end stops after a step, then the new valve command is held (states 9-14, 25-27). */
+static void corner_end_step(double *s, const double *unew)
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        if (s[9 + i] > 1.0) { s[9 + i] = 1.0; if (s[12 + i] > 0.0) s[12 + i] = 0.0; }
+        if (s[9 + i] < -1.0) { s[9 + i] = -1.0; if (s[12 + i] < 0.0) s[12 + i] = 0.0; }
+        s[25 + i] = unew[i];
+    }
+}
+
 /* Simulate n controller steps.  cmd: n x 3 (N, N, m); state: RIG_NSTATE, updated in place;
    out: n x RIG_NOUT (spindle force at the start of each step, piston displacement).
    Returns 0, or 1 + the step at which the state became non-finite. */
@@ -166,21 +219,8 @@ int rig_simulate(int n, const double *cmd, const double *p, double *state, doubl
         for (i = 0; i < 3; i++) u[i] = s[25 + i];
         deriv(s, u, p, k1, aux);
         for (i = 0; i < 3; i++) { out[RIG_NOUT * k + i] = aux[3 + i]; out[RIG_NOUT * k + 3 + i] = aux[9 + i]; }
-        /* discrete PID: measurement = load-cell force (x, y) or piston displacement (z) */
         double unew[3];
-        for (i = 0; i < 3; i++) {
-            double meas = (i < 2) ? aux[6 + i] : aux[9 + i];
-            double e = c[i] - meas;
-            double dfl = AD * s[19 + i] + (1.0 - AD) * (-(meas - s[22 + i]) / dt);
-            double dc = (c[i] - s[28 + i]) / dt;
-            double ur = KP(i) * e + s[16 + i] + KD(i) * dfl + KF(i) * dc;
-            if ((ur < 1.0 && ur > -1.0) || (ur >= 1.0 && e < 0.0) || (ur <= -1.0 && e > 0.0))
-                s[16 + i] += KI(i) * e * dt;
-            unew[i] = clamp1(ur);
-            s[19 + i] = dfl;
-            s[22 + i] = meas;
-            s[28 + i] = c[i];
-        }
+        corner_pid(c, s, aux, p, unew);
         /* classical RK4 over one controller period with the held valve command */
         for (i = 0; i < RIG_NI; i++) tmp[i] = s[i] + 0.5 * dt * k1[i];
         deriv(tmp, u, p, k2, auxd);
@@ -189,12 +229,7 @@ int rig_simulate(int n, const double *cmd, const double *p, double *state, doubl
         for (i = 0; i < RIG_NI; i++) tmp[i] = s[i] + dt * k3[i];
         deriv(tmp, u, p, k4, auxd);
         for (i = 0; i < RIG_NI; i++) s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        for (i = 0; i < 3; i++) {
-            /* spool end stops */
-            if (s[9 + i] > 1.0) { s[9 + i] = 1.0; if (s[12 + i] > 0.0) s[12 + i] = 0.0; }
-            if (s[9 + i] < -1.0) { s[9 + i] = -1.0; if (s[12 + i] < 0.0) s[12 + i] = 0.0; }
-            s[25 + i] = unew[i];
-        }
+        corner_end_step(s, unew);
         for (i = 0; i < RIG_NI; i++) if (!isfinite(s[i])) return k + 1;
     }
     return 0;

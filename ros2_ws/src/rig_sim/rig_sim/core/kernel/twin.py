@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from types import SimpleNamespace
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -24,10 +25,21 @@ def _unpack(pvec: np.ndarray) -> SimpleNamespace:
     return SimpleNamespace(**named)
 
 
-def _suspension(s: list[float], P: SimpleNamespace, ds: list[float]) -> tuple[float, float, float]:
-    """Forces of the suspension on the spindle (C ``deriv``, first half); sets ds[15]."""
+def _suspension(s: Sequence[float], P: SimpleNamespace, ds: list[float],
+                b: Optional[Sequence[float]] = None) -> list[float]:
+    """Forces of the suspension on the spindle (C ``corner_suspension``); sets ds[15].
+
+    ``b``: the body attachment's displacement and velocity (corner axes), None = body fixed.
+    """
     tanh = math.tanh
     x, y, z, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5]
+    if b is not None:
+        x -= b[0]
+        y -= b[1]
+        z -= b[2]
+        vx -= b[3]
+        vy -= b[4]
+        vz -= b[5]
     dxk = P.AX1 + 2.0 * P.AX2 * z
     dyk = P.AY1 + 2.0 * P.AY2 * z
     ex = x - (P.AX1 * z + P.AX2 * z * z)
@@ -63,13 +75,18 @@ def _suspension(s: list[float], P: SimpleNamespace, ds: list[float]) -> tuple[fl
         ds[15] = 0.0
     rz += P.MR * fs
     rz -= rx * dxk + ry * dyk
-    return rx, ry, rz
+    return [rx, ry, rz]
 
 
 def _deriv(s: list[float], u: list[float], P: SimpleNamespace, ds: list[float], aux: list[float]) -> None:
     """Time derivative of the continuous states with the valve command ``u`` held (C ``deriv``)."""
+    _motion(s, u, P, _suspension(s, P, ds), ds, aux)
+
+
+def _motion(s: Sequence[float], u: Sequence[float], P: SimpleNamespace, R: Sequence[float], ds: list[float],
+            aux: list[float]) -> None:
+    """Actuators and the spindle's motion under the suspension forces R (C ``corner_motion``)."""
     sqrt, tanh = math.sqrt, math.tanh
-    R = _suspension(s, P, ds)
     x, y, z, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5]
     Lx, Ly, Lz = P.L
     Sx = sqrt(Lx * Lx - y * y - z * z)
@@ -104,8 +121,8 @@ def _deriv(s: list[float], u: list[float], P: SimpleNamespace, ds: list[float], 
         aux[6 + j] = fa[j] - P.MP[j] * a
 
 
-def _controller(c: list[float], s: list[float], aux: list[float], P: SimpleNamespace) -> list[float]:
-    """The discrete PID between steps (anti-windup); returns the new valve command."""
+def _controller(c: Sequence[float], s: list[float], aux: Sequence[float], P: SimpleNamespace) -> list[float]:
+    """The discrete PID between steps (anti-windup, C ``corner_pid``); returns the new valve command."""
     dt, AD = P.DT, P.AD
     unew = [0.0, 0.0, 0.0]
     for i in range(3):
@@ -136,6 +153,21 @@ def _rk4(s: list[float], u: list[float], k1: list[float], P: SimpleNamespace) ->
     _deriv(tmp, u, P, k4, auxd)
     for i in range(_NI):
         s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+def _end_step(s: list[float], unew: Sequence[float], offset: int = 0) -> None:
+    """Spool end stops, then the new valve command is held (C ``corner_end_step``), in place."""
+    for i in range(3):
+        j = offset + 9 + i
+        if s[j] > 1.0:
+            s[j] = 1.0
+            if s[j + 3] > 0.0:
+                s[j + 3] = 0.0
+        if s[j] < -1.0:
+            s[j] = -1.0
+            if s[j + 3] < 0.0:
+                s[j + 3] = 0.0
+        s[offset + 25 + i] = unew[i]
 
 
 def run_python(cmd: np.ndarray, pvec: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, int]:
@@ -171,16 +203,7 @@ def run_python(cmd: np.ndarray, pvec: np.ndarray, state: np.ndarray) -> tuple[np
         out[k, 3:6] = aux[9:12]
         unew = _controller(c, s, aux, P)
         _rk4(s, u, k1, P)
-        for i in range(3):          # spool end stops
-            if s[9 + i] > 1.0:
-                s[9 + i] = 1.0
-                if s[12 + i] > 0.0:
-                    s[12 + i] = 0.0
-            if s[9 + i] < -1.0:
-                s[9 + i] = -1.0
-                if s[12 + i] < 0.0:
-                    s[12 + i] = 0.0
-            s[25 + i] = unew[i]
+        _end_step(s, unew)
         if not all(math.isfinite(v) for v in s[:_NI]):
             rc = k + 1
             break
