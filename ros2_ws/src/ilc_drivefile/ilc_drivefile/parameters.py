@@ -72,7 +72,8 @@ def _channel_map(v: Any) -> Optional[str]:
 
 #: the parameter table; the README's table of ``iterate`` parameters states the same
 PARAMETERS: tuple[Param, ...] = (
-    Param("target_file", "", "target time history (.rsp/.tim/.drv RPC III or .csv); empty = the embedded default"),
+    Param("target_file", "", "target time history (.rsp/.tim/.drv RPC III or .csv); empty = the embedded default "
+          "for the rig's response channels (12 channels for rig full_vehicle)"),
     Param("sample_rate", 0.0, "sample rate of a CSV target without a time column, Hz; 0 = from the file",
           _range(0.0, 1e6)),
     Param("channel_map", "", "target-to-rig channel mapping 'target=rig,...'; empty = match by name", _channel_map),

@@ -9,8 +9,8 @@ with D_m a closed-loop force loop (unity static gain, second order, natural freq
 and damping 0.5-0.65 varying over the channels), H one second-order coupling path (12 Hz,
 damping 0.4, unity static gain) shared by every pair, and C a fixed coupling matrix with zero
 diagonal whose entries are 0.5-4 % (row sums below 0.3): every channel's own loop dominates
-(the FRF matrix is diagonally dominant and its condition number stays below about 2 at every
-frequency, tested).  The channels are not physical: a plant for sizing, timing and scale tests.
+(in 0-50 Hz the off-diagonal row sums stay below 0.41 of the diagonal, measured, and the FRF
+matrix's condition number below 3.2 up to 0.49 fs for any N; tested).  The channels are not physical: a plant for sizing, timing and scale tests.
 
 Cheap: D is N ``lfilter`` calls over the whole block, H one ``lfilter`` over all N columns at
 once and C one matrix product; 24 channels x 30 min at 512 Hz play in a few seconds in-process.

@@ -28,6 +28,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 from scipy import signal
 
+from . import linearise as _lin
 from .base import BlockTrip, ChannelSpec, Playout, RigModel
 from .kernel import VEHICLE_LAYOUT, simulate_vehicle, vehicle_kernel_backend
 from .suspension import SuspensionRig, interpolate_drive
@@ -115,6 +116,7 @@ class FullVehicleRig(RigModel):
         front = params.front
         self.anti_alias_sos = signal.butter(int(front.aa_order), front.aa_cutoff, fs=self.controller_rate,
                                             output="sos")
+        self._lin: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
 
     @property
     def backend(self) -> str:
@@ -205,6 +207,49 @@ class FullVehicleRig(RigModel):
         st = (self.x0 if state is None else np.asarray(state, dtype=float)).copy()
         out, rc = simulate_vehicle(cmd, self.pvec, st, backend=backend or self.kernel)
         return out, st, rc
+
+    def linearise(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Small-signal model at the static equilibrium, at the controller rate (cached).
+
+        Returns
+        -------
+        A, B, C : ndarray
+            x[j+1] = A x[j] + B c[j], y[j] = C x[j]; c the 12 commands (N, N, m per corner),
+            y the 12 spindle forces (N).
+        """
+        if self._lin is None:
+            self._lin = _lin.vehicle_state_space(self.pvec, self.x0)
+        return self._lin
+
+    def linear_response(self, drive: np.ndarray) -> np.ndarray:
+        """Response of the linearised model (no noise, no limits).
+
+        Parameters
+        ----------
+        drive : ndarray
+            samples x 12.
+
+        Returns
+        -------
+        ndarray
+            samples x 12 spindle forces (N); see :func:`rig_sim.core.linearise.linear_response`.
+        """
+        return _lin.linear_response(self, drive)
+
+    def small_signal_frf(self, freqs: np.ndarray) -> np.ndarray:
+        """Small-signal FRF from the drive file to the sampled response.
+
+        Parameters
+        ----------
+        freqs : ndarray
+            Frequencies, Hz.
+
+        Returns
+        -------
+        ndarray
+            len(freqs) x 12 x 12, N/N and N/mm; see :func:`rig_sim.core.linearise.small_signal_frf`.
+        """
+        return _lin.small_signal_frf(self, freqs)
 
     def describe(self) -> dict[str, Any]:
         """Parameters and settings as a plain dict (for logs and reports).
