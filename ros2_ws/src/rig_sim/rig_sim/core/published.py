@@ -225,9 +225,26 @@ def _three_axis_rig(name: str, tf: TransferMatrix,
     return rig
 
 
-def _second_order(gain: float, f_n: float, zeta: float, fs: float,
+def second_order(gain: float, f_n: float, zeta: float, fs: float,
                   f_zero: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete (bilinear, prewarped at f_n) gain * wn^2 (1 + s/wz) / (s^2 + 2 zeta wn s + wn^2)."""
+    """A discrete second-order element: gain * wn^2 (1 + s/wz) / (s^2 + 2 zeta wn s + wn^2), bilinear.
+
+    Parameters
+    ----------
+    gain : float
+        Static gain.
+    f_n, zeta : float
+        Natural frequency (Hz) and damping ratio.
+    fs : float
+        Sample rate, Hz.
+    f_zero : float, optional
+        Frequency of a zero (Hz); None for none.
+
+    Returns
+    -------
+    b, a : ndarray
+        Numerator and denominator in powers of z^-1 (for ``lfilter``).
+    """
     wn = 2 * np.pi * f_n
     num = [gain * wn ** 2] if f_zero is None else [gain * wn ** 2 / (2 * np.pi * f_zero), gain * wn ** 2]
     den = [1.0, 2 * zeta * wn, wn ** 2]
@@ -259,14 +276,14 @@ def benign_linear_rig(*, sample_rate: float = 256.0, noise_pct: float = 0.02, se
     """
     fs = sample_rate
     tf = {
-        (0, 0): _second_order(1.0, 25.0, 0.6, fs),
-        (1, 1): _second_order(1.0, 22.0, 0.55, fs),
-        (2, 2): _second_order(60.0, 12.0, 0.25, fs),
-        (0, 1): _second_order(0.08, 18.0, 0.4, fs),
-        (1, 0): _second_order(0.10, 20.0, 0.4, fs),
-        (0, 2): _second_order(3.0, 12.0, 0.3, fs),
-        (1, 2): _second_order(2.0, 14.0, 0.3, fs),
-        (2, 0): _second_order(0.15, 16.0, 0.4, fs),
-        (2, 1): _second_order(0.05, 19.0, 0.4, fs),
+        (0, 0): second_order(1.0, 25.0, 0.6, fs),
+        (1, 1): second_order(1.0, 22.0, 0.55, fs),
+        (2, 2): second_order(60.0, 12.0, 0.25, fs),
+        (0, 1): second_order(0.08, 18.0, 0.4, fs),
+        (1, 0): second_order(0.10, 20.0, 0.4, fs),
+        (0, 2): second_order(3.0, 12.0, 0.3, fs),
+        (1, 2): second_order(2.0, 14.0, 0.3, fs),
+        (2, 0): second_order(0.15, 16.0, 0.4, fs),
+        (2, 1): second_order(0.05, 19.0, 0.4, fs),
     }
     return _three_axis_rig("linear", tf, (2.0e4, 2.0e4, 200.0), (4.0e4, 4.0e4, 6.0e4), sample_rate, noise_pct, seed)

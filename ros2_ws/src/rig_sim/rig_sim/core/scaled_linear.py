@@ -24,7 +24,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .base import BlockTrip, ChannelSpec, Playout, RigModel
-from .published import _second_order
+from .published import second_order
 
 __all__ = ["MultiChannelLinearRig", "MultiChannelPlayout", "MAX_CHANNELS"]
 
@@ -89,8 +89,8 @@ class MultiChannelLinearRig(RigModel):
         k = np.arange(n)
         self.natural_hz = 18.0 + 12.0 * ((k * 7) % 13) / 12.0       # 18-30 Hz, spread over the channels
         self.damping = 0.5 + 0.15 * ((k * 5) % 11) / 10.0          # 0.5-0.65
-        self.diagonal = [_second_order(1.0, f, z, self.sample_rate) for f, z in zip(self.natural_hz, self.damping)]
-        self.coupling_filter = _second_order(1.0, 12.0, 0.4, self.sample_rate)
+        self.diagonal = [second_order(1.0, f, z, self.sample_rate) for f, z in zip(self.natural_hz, self.damping)]
+        self.coupling_filter = second_order(1.0, 12.0, 0.4, self.sample_rate)
         self.coupling = coupling_matrix(n)
         self.noise_rms = noise_pct / 100.0 * 5000.0
         self.seed = seed

@@ -62,6 +62,7 @@ from scipy import signal
 from . import linearise as _lin
 from .base import BlockTrip, ChannelSpec, Playout, RigModel
 from .kernel import NSTATE, kernel_backend, simulate
+from .kernel.twin import rig_tanh
 from .params import SuspensionParams, param_vector
 
 __all__ = ["SuspensionParams", "SuspensionRig", "SuspensionPlayout", "kernel_backend", "interpolate_drive"]
@@ -202,7 +203,7 @@ class SuspensionRig(RigModel):
     def _flow(self, i: int, sp: float, P: float) -> float:
         """Valve flow of actuator ``i`` at spool ``sp`` and load pressure ``P`` (the orifice law)."""
         p = self.params
-        dd = p.supply_pressure - math.tanh(sp / p.valve_underlap) * P
+        dd = p.supply_pressure - rig_tanh(sp / p.valve_underlap) * P
         return p.valve_rated_flow[i] * sp * dd / math.sqrt(math.sqrt(dd * dd + p.orifice_eps ** 2)) \
             / math.sqrt(p.valve_rated_drop)
 

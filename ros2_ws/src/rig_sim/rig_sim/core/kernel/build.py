@@ -2,7 +2,7 @@
 
 Two kernels: the corner (``suspension_kernel.c``) and the full vehicle (``vehicle_kernel.c``,
 which includes the corner's source).  Each library is compiled at first use
-(``cc -O2 -fPIC -shared``) into ``$RIG_SIM_CACHE`` or ``$XDG_CACHE_HOME/rig_sim`` or
+(``cc -O3 -fno-math-errno -ffp-contract=off -fPIC -shared``) into ``$RIG_SIM_CACHE`` or ``$XDG_CACHE_HOME/rig_sim`` or
 ``~/.cache/rig_sim``, named by the hash of its sources (so a changed source is rebuilt, and
 concurrent first uses are safe: the library is renamed into place atomically).
 ``RIG_SIM_PURE_PYTHON=1`` (or no compiler) leaves the C kernels unloaded; the callers then use
@@ -28,6 +28,11 @@ import numpy as np
 from .layout import LAYOUT, SOURCE_NAME, VEHICLE_LAYOUT, VEHICLE_SOURCE_NAME, kernel_source
 
 KernelFunction = Callable[..., int]
+
+#: compiler flags: optimised, position independent; -fno-math-errno drops the errno branch around
+#: sqrt (results unchanged), -ffp-contract=off keeps a*b+c unfused on FMA machines, so the C kernel
+#: computes exactly the twin's IEEE operations (no -ffast-math: no reassociation either)
+CFLAGS = ("-O3", "-fno-math-errno", "-ffp-contract=off", "-fPIC", "-shared")
 
 _LOCK = threading.Lock()
 
@@ -84,7 +89,7 @@ def library_path(source: str, stem: str = "suspension") -> Path:
     Path
         ``<cache_dir>/<stem>_<hash>.so``.
     """
-    tag = hashlib.sha1((source + sys.platform).encode()).hexdigest()[:16]
+    tag = hashlib.sha1((source + sys.platform + " ".join(CFLAGS)).encode()).hexdigest()[:16]
     return cache_dir() / f"{stem}_{tag}.so"
 
 
@@ -98,7 +103,7 @@ def _compile(texts: dict[str, str], main: str, lib: Path) -> None:
         for name, text in texts.items():
             (Path(tmp) / name).write_text(text, encoding="utf-8")
         so_tmp = Path(tmp) / "kernel.so"
-        res = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-o", str(so_tmp), str(Path(tmp) / main), "-lm"],
+        res = subprocess.run([cc, *CFLAGS, "-o", str(so_tmp), str(Path(tmp) / main), "-lm"],
                              capture_output=True, text=True, timeout=120)
         if res.returncode != 0:
             raise RuntimeError(f"{cc} failed: {res.stderr.strip()[:400]}")

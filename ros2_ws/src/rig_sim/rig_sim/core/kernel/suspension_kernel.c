@@ -82,6 +82,16 @@
 #include <math.h>
 
 static double orif(double d, double eps) { return d / sqrt(sqrt(d * d + eps * eps)); }
+/* The hyperbolic tangent as 1 - 2 / (exp(2 x) + 1): within 2e-16 of libm's (absolute), and about
+   twice as fast (it was most of this kernel's time).  Beyond |x| = 19.5 the expression rounds to
+   exactly +-1 in double precision, which is returned without calling exp.  The twin evaluates
+   the same expression with math.exp. */
+static double rig_tanh(double x)
+{
+    if (x > 19.5) return 1.0;
+    if (x < -19.5) return -1.0;
+    return 1.0 - 2.0 / (exp(2.0 * x) + 1.0);
+}
 static double clamp1(double u) { return u > 1.0 ? 1.0 : (u < -1.0 ? -1.0 : u); }
 
 /* Forces of the suspension on the spindle, R = (rx, ry, rz) [N] (the body gets +R at the
@@ -103,7 +113,8 @@ static void corner_suspension(const double *s, const double *b, const double *p,
     d = -GR - z;
     if (d > 0.0) { double d2 = d * d; rz -= KR2 * d2 + KR4 * d2 * d2; }
     double vd = MR * vz;
-    double tc = tanh(vd / VKC), tr = tanh(vd / VKR), tb = tanh(vd / VB), tf = tanh(vd / VF);
+    double tc = rig_tanh(vd / VKC), tb = rig_tanh(vd / VB), tf = rig_tanh(vd / VF);
+    double tr = VKR == VKC ? tc : rig_tanh(vd / VKR);      /* equal knees (the default): the same value */
     double fc = CCH * vd + (CCL - CCH) * VKC * tc;
     double fr = CRH * vd + (CRL - CRH) * VKR * tr;
     double w = 0.5 * (1.0 + tb);
@@ -126,11 +137,32 @@ static void corner_suspension(const double *s, const double *b, const double *p,
     R[0] = rx; R[1] = ry; R[2] = rz;
 }
 
-/* The rig side of the corner with the valve command u held and the suspension forces R:
-   actuators (links, valves, oil columns, spools) and the spindle's motion; rates of states
-   0..14.  aux: 0-2 acceleration, 3-5 spindle force (preload removed), 6-8 load-cell force,
-   9-11 piston displacement. */
-static void corner_motion(const double *s, const double *u, const double *p, const double *R,
+/* The valves' flow-gain hand-over at null, tanh(spool / underlap), of the three actuators. */
+static void corner_valve_signs(const double *s, const double *p, double *T)
+{
+    int i;
+    for (i = 0; i < 3; i++) T[i] = rig_tanh(s[9 + i] / SU);
+}
+
+/* The valve flows Q of the three actuators (turbulent orifice, regularised at zero drop; spool
+   clamped at its end stops), given their hand-over values T.  Split from corner_motion (and the
+   hand-over from the flows) so that the vehicle kernel evaluates the twelve valves' independent
+   chains of divisions, square roots and exponentials one after another. */
+static void corner_flows(const double *s, const double *p, const double *T, double *Q)
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        double P = s[6 + i], sp = s[9 + i];
+        double spc = clamp1(sp);
+        Q[i] = QR(i) * spc * orif(PS - T[i] * P, EPSP) / SQDPR;
+    }
+}
+
+/* The rig side of the corner with the valve command u held, the suspension forces R and the
+   valve flows Q: actuators (links, oil columns, spools) and the spindle's motion; rates of
+   states 0..14.  aux: 0-2 acceleration, 3-5 spindle force (preload removed), 6-8 load-cell
+   force, 9-11 piston displacement. */
+static void corner_motion(const double *s, const double *u, const double *p, const double *R, const double *Q,
                           double *ds, double *aux)
 {
     const double x = s[0], y = s[1], z = s[2], vx = s[3], vy = s[4], vz = s[5];
@@ -144,9 +176,7 @@ static void corner_motion(const double *s, const double *u, const double *p, con
     for (i = 0; i < 3; i++) {
         double qd = J[i][0] * vx + J[i][1] * vy + J[i][2] * vz;
         double P = s[6 + i], sp = s[9 + i];
-        double spc = clamp1(sp);
-        double Q = QR(i) * spc * orif(PS - tanh(sp / SU) * P, EPSP) / SQDPR;
-        ds[6 + i] = KH(i) * (Q - A(i) * qd - CL(i) * P);
+        ds[6 + i] = KH(i) * (Q[i] - A(i) * qd - CL(i) * P);
         ds[9 + i] = s[12 + i];
         ds[12 + i] = WV(i) * WV(i) * (u[i] - sp) - 2.0 * ZV * WV(i) * s[12 + i];
         fa[i] = P * A(i) - CA * qd;
@@ -166,9 +196,11 @@ static void corner_motion(const double *s, const double *u, const double *p, con
 /* Time derivative of the continuous states (0..15) of the corner on its fixture. */
 static void deriv(const double *s, const double *u, const double *p, double *ds, double *aux)
 {
-    double R[3];
+    double R[3], T[3], Q[3];
     corner_suspension(s, 0, p, ds, R);
-    corner_motion(s, u, p, R, ds, aux);
+    corner_valve_signs(s, p, T);
+    corner_flows(s, p, T, Q);
+    corner_motion(s, u, p, R, Q, ds, aux);
 }
 
 /* The discrete PID of the three actuators (one-sample computation delay): c = this step's

@@ -25,13 +25,22 @@ def _unpack(pvec: np.ndarray) -> SimpleNamespace:
     return SimpleNamespace(**named)
 
 
+def rig_tanh(x: float) -> float:
+    """The kernel's ``rig_tanh``: 1 - 2 / (exp(2 x) + 1), exactly +-1 beyond |x| = 19.5."""
+    if x > 19.5:
+        return 1.0
+    if x < -19.5:
+        return -1.0
+    return 1.0 - 2.0 / (math.exp(2.0 * x) + 1.0)
+
+
 def _suspension(s: Sequence[float], P: SimpleNamespace, ds: list[float],
                 b: Optional[Sequence[float]] = None) -> list[float]:
     """Forces of the suspension on the spindle (C ``corner_suspension``); sets ds[15].
 
     ``b``: the body attachment's displacement and velocity (corner axes), None = body fixed.
     """
-    tanh = math.tanh
+    tanh = rig_tanh
     x, y, z, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5]
     if b is not None:
         x -= b[0]
@@ -86,7 +95,7 @@ def _deriv(s: list[float], u: list[float], P: SimpleNamespace, ds: list[float], 
 def _motion(s: Sequence[float], u: Sequence[float], P: SimpleNamespace, R: Sequence[float], ds: list[float],
             aux: list[float]) -> None:
     """Actuators and the spindle's motion under the suspension forces R (C ``corner_motion``)."""
-    sqrt, tanh = math.sqrt, math.tanh
+    sqrt, tanh = math.sqrt, rig_tanh
     x, y, z, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5]
     Lx, Ly, Lz = P.L
     Sx = sqrt(Lx * Lx - y * y - z * z)

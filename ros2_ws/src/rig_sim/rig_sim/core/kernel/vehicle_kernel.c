@@ -76,7 +76,7 @@ static void vehicle_deriv(const double *s, const double *u, const double *p, dou
     const double *q = p + VEH_NCORNER * RIG_NPAR;
     const double *bs = s + VEH_NCORNER * RIG_NSTATE;
     const double arm = ZA - ZRS;      /* corner point below the restraint: horizontal lever */
-    double R[VEH_NCORNER][3], zrel[VEH_NCORNER];
+    double R[VEH_NCORNER][3], zrel[VEH_NCORNER], T[3 * VEH_NCORNER], Q[3 * VEH_NCORNER];
     double fz = 0.0, mx = 0.0, my = 0.0;
     int c;
     for (c = 0; c < VEH_NCORNER; c++) {
@@ -92,6 +92,9 @@ static void vehicle_deriv(const double *s, const double *u, const double *p, dou
         corner_suspension(s + c * RIG_NSTATE, b, p + c * RIG_NPAR, ds + c * RIG_NSTATE, R[c]);
         zrel[c] = s[c * RIG_NSTATE + 2] - b[2];
     }
+    /* the twelve valves: hand-over values, then flows (independent chains, one after another) */
+    for (c = 0; c < VEH_NCORNER; c++) corner_valve_signs(s + c * RIG_NSTATE, p + c * RIG_NPAR, T + 3 * c);
+    for (c = 0; c < VEH_NCORNER; c++) corner_flows(s + c * RIG_NSTATE, p + c * RIG_NPAR, T + 3 * c, Q + 3 * c);
     /* anti-roll bars: a force pair on the left and right wheels, reacted on the body */
     double fa = KAF * (zrel[0] - zrel[1]), fb = KAR * (zrel[2] - zrel[3]);
     R[0][2] += fa; R[1][2] -= fa; R[2][2] += fb; R[3][2] -= fb;
@@ -99,7 +102,7 @@ static void vehicle_deriv(const double *s, const double *u, const double *p, dou
         const double *pc = p + c * RIG_NPAR;
         double xc, yc, sg;
         corner_point(c, q, &xc, &yc, &sg);
-        corner_motion(s + c * RIG_NSTATE, u + 3 * c, pc, R[c], ds + c * RIG_NSTATE, aux + 12 * c);
+        corner_motion(s + c * RIG_NSTATE, u + 3 * c, pc, R[c], Q + 3 * c, ds + c * RIG_NSTATE, aux + 12 * c);
         /* the body gets +R at the corner point; the static load is the body's weight share */
         double rz = R[c][2] - corner_static_load(pc);
         fz += rz;

@@ -3,8 +3,8 @@
 It reuses the corner twin's pieces (:mod:`.twin`: suspension forces, actuators and motion, PID,
 spool end stops) for the four corners and adds the body, as the C file reuses the corner's C
 functions.  Used when no C compiler is available or ``RIG_SIM_PURE_PYTHON=1``; same results
-(a test compares both), about 50x slower.  Every expression keeps the C code's order of
-operations, so a change to one is made to both.
+(a test compares both), about 100x slower than the C kernel (below real time).  Every
+expression keeps the C code's order of operations, so a change to one is made to both.
 """
 from __future__ import annotations
 
