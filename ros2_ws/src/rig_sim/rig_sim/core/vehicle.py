@@ -1,11 +1,11 @@
 """The full-vehicle rig model: four McPherson corners on spindle actuators, coupled through the body.
 
-A passenger car on a four-poster spindle-coupled road simulator (MTS 329-class full-vehicle
+A passenger car on a 12-channel spindle-coupled road simulator (MTS 329-class full-vehicle
 rig): every spindle has the corner rig's three servo-hydraulic actuators under discrete PID
 (longitudinal and lateral on their load cells, vertical on its LVDT) and the corner rig's
 suspension (:mod:`rig_sim.core.suspension`, front values at FL/FR, rear values at RL/RR).  The
-vehicle body is a rigid sprung mass, free in heave, roll and pitch (with its inertias) and held
-in x, y and yaw by a restraint; each corner's suspension deflects with the spindle's motion
+vehicle body is a rigid sprung mass that heaves, rolls and pitches (with its inertias) on four
+elastomer isolators at its jacking points and is held in x, y and yaw by a restraint; each corner's suspension deflects with the spindle's motion
 relative to the body at its corner point and reacts on the body there, and anti-roll bars
 couple the left and right wheels of each axle, so what one corner does loads the others.
 

@@ -1,9 +1,9 @@
 /* The full-vehicle rig's integrator: four corners of the suspension rig (each the McPherson
    corner, its three servo-hydraulic actuators and their discrete PID of suspension_kernel.c,
-   included below) coupled through the vehicle body, a rigid sprung mass free in heave, roll
-   and pitch and held in x, y and yaw by a restraint.  Each corner's suspension deflects with
-   the spindle's motion relative to the body at its corner point and reacts on the body there;
-   the anti-roll bars couple left and right.
+   included below) coupled through the vehicle body, a rigid sprung mass that heaves, rolls and
+   pitches on four elastomer isolators (the "body support") and is held in x, y and yaw by a
+   restraint.  Each corner's suspension deflects with the spindle's motion relative to the body
+   at its corner point and reacts on the body there; the anti-roll bars couple left and right.
 
    Built at first use by rig_sim.core.kernel.build (with suspension_kernel.c next to it,
    cached by the hash of both files) and called through ctypes; rig_sim.core.kernel.vehicle_twin
