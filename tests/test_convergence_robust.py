@@ -145,16 +145,16 @@ def test_local_gains_follow_a_gain_that_changes_along_the_record():
 @pytest.mark.parametrize("name", ZOO_NAMES)
 def test_every_zoo_rig_builds_with_its_target(name):
     rig = make_zoo_rig(name, seed=1, noise_pct=0.0)
-    from ilc_drivefile.core.targets import default_target
-    target = zoo_target(name, default_target().data)
-    assert rig.sample_rate == 256.0 and len(rig.drive_channels) == 3 and target.shape[1] == 3
+    from ilc_drivefile.core.targets import default_target_for
+    target = zoo_target(name, default_target_for(rig.response_channels).data)
+    n = len(rig.drive_channels)
+    assert rig.sample_rate == 256.0 and n == (12 if name == "full-vehicle" else 3) and target.shape[1] == n
     assert name in ZOO_DOC
-    y = rig.play(np.zeros((512, 3)))
-    assert y.shape == (512, 3) and np.allclose(y, 0.0, atol=1e-6)   # noise off: at rest, no response
+    y = rig.play(np.zeros((512, n)))
+    assert y.shape == (512, n) and np.allclose(y, 0.0, atol=1e-6)   # noise off: at rest, no response
 
 
-def test_reserved_and_unknown_zoo_names_are_refused_in_one_line():
-    assert ZOO["full-vehicle"] is None
-    for name in ("full-vehicle", "nope"):
-        with pytest.raises(ValueError, match=name):
-            make_zoo_rig(name)
+def test_unknown_zoo_names_are_refused_in_one_line():
+    assert ZOO["full-vehicle"] is not None
+    with pytest.raises(ValueError, match="nope"):
+        make_zoo_rig("nope")

@@ -156,4 +156,6 @@ def test_kill_9_then_resume_equals_an_uninterrupted_campaign(tmp_path: Path):
     with open(run / "campaign.mcap", "rb") as fh:                      # one record, standard readers open it
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         reports = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/campaign/iteration_report"])]
-    assert [r.iteration for r in reports] == [i["k"] for i in b["iterations"]]
+    # every iteration is in the record (the checkpoint is written only once the record holds the
+    # playout); a playout recorded in the instant between the two may be there twice
+    assert sorted({r.iteration for r in reports}) == [i["k"] for i in b["iterations"]]

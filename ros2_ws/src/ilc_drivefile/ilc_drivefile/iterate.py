@@ -103,7 +103,8 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
                      "response_channels": info.response_channels, "sample_rate": info.sample_rate}}
     report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate))
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out),
-                          ReportPublisher(node, list(target.channel_names)), RunCheckpoint(run, s, info, extra),
+                          ReportPublisher(node, list(target.channel_names)),
+                          RunCheckpoint(run, s, info, extra, before_save=recording.drain),
                           IterationDrives(run, info, rpc_options(s, info)) if s.save_iteration_drives else None,
                           LimitReporter(node), report, *extra_observers)
     try:

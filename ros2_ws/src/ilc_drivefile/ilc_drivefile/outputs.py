@@ -39,13 +39,19 @@ def rpc_options(settings: IterateSettings, info: RigInfo) -> dict[str, Any]:
 
 
 class RunCheckpoint(Observer):
-    """After every playout: the campaign state (checkpoint.npz); after identification: frf.npz."""
+    """After every playout: the campaign state (checkpoint.npz); after identification: frf.npz.
 
-    def __init__(self, run: RunDirectory, settings: IterateSettings, info: RigInfo, extra: dict[str, Any]) -> None:
+    ``before_save`` (the record's ``drain``) is called first, so the record on disk always holds
+    at least what the checkpoint says is done: a resumed campaign's record lacks nothing.
+    """
+
+    def __init__(self, run: RunDirectory, settings: IterateSettings, info: RigInfo, extra: dict[str, Any],
+                 before_save: Optional[Any] = None) -> None:
         self.run = run
         self.settings = settings
         self.info = info
         self.extra = extra
+        self.before_save = before_save
 
     def identification_done(self, estimate: FrfEstimate) -> None:
         f = FrfFile(estimate, self.info.sample_rate, tuple(self.info.drive_channels),
@@ -53,6 +59,8 @@ class RunCheckpoint(Observer):
         self.run.write_bytes(FRF_FILE, encode_frf(f))
 
     def checkpoint(self, state: CampaignState) -> None:
+        if self.before_save is not None:
+            self.before_save()
         save_state(self.run.file(CHECKPOINT), state, self.settings.config, self.extra)
         if CHECKPOINT not in self.run.outputs:
             self.run.outputs.append(CHECKPOINT)

@@ -62,6 +62,10 @@ class CampaignRecording:
         except Exception as exc:  # the record must never stop the campaign
             self.node.get_logger().error(f"campaign record: {exc}")
 
+    def drain(self) -> None:
+        """Wait until the record holds everything recorded so far (before a checkpoint)."""
+        self.logger.drain(timeout=600.0)
+
     def close(self, result: Optional[CampaignResult]) -> dict[str, Any]:
         """Unsubscribe, clear the progress line, close the MCAP; returns its summary (idempotent)."""
         if self._closed is not None:

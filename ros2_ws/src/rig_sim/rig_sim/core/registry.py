@@ -53,7 +53,7 @@ _FACTORIES: dict[str, Callable[..., RigModel]] = {
     "published": published_rig,
     "full_vehicle": FullVehicleRig,
 }
-_FACTORIES.update({n: f for n, f in ZOO.items() if f is not None and n not in ("corner", "linear")})
+_FACTORIES.update({n: f for n, f in ZOO.items() if f is not None and n not in ("corner", "linear", "full-vehicle")})
 
 #: the rig names, the default first
 RIG_NAMES: tuple[str, ...] = tuple(_FACTORIES)

@@ -40,7 +40,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .base import RigModel
-from .published import LinearRig, _second_order, _three_axis_rig, benign_linear_rig
+from .published import LinearRig, second_order, _three_axis_rig, benign_linear_rig
 from .suspension import SuspensionRig
 
 RigFactory = Callable[..., RigModel]
@@ -78,15 +78,15 @@ def resonance_rig(*, seed: int = 0, noise_pct: Optional[float] = None, zeta: flo
     """
     fs = 256.0
     tf = {
-        (0, 0): _second_order(1.0, 25.0, 0.6, fs),
-        (1, 1): _second_order(1.0, 22.0, 0.55, fs),
-        (2, 2): _second_order(60.0, f_mode, zeta, fs),
-        (0, 1): _second_order(0.08, 18.0, 0.4, fs),
-        (1, 0): _second_order(0.10, 20.0, 0.4, fs),
-        (0, 2): _second_order(3.0, f_mode, zeta, fs),
-        (1, 2): _second_order(2.0, 14.0, 0.3, fs),
-        (2, 0): _second_order(0.15, 16.0, 0.4, fs),
-        (2, 1): _second_order(0.05, 19.0, 0.4, fs),
+        (0, 0): second_order(1.0, 25.0, 0.6, fs),
+        (1, 1): second_order(1.0, 22.0, 0.55, fs),
+        (2, 2): second_order(60.0, f_mode, zeta, fs),
+        (0, 1): second_order(0.08, 18.0, 0.4, fs),
+        (1, 0): second_order(0.10, 20.0, 0.4, fs),
+        (0, 2): second_order(3.0, f_mode, zeta, fs),
+        (1, 2): second_order(2.0, 14.0, 0.3, fs),
+        (2, 0): second_order(0.15, 16.0, 0.4, fs),
+        (2, 1): second_order(0.05, 19.0, 0.4, fs),
     }
     return _three_axis_rig("resonance", tf, (2.0e4, 2.0e4, 200.0), (4.0e4, 4.0e4, 6.0e4), fs,
                            _noise(noise_pct, 0.02), seed)
@@ -103,6 +103,12 @@ ZOO_PARAMS: dict[str, dict] = {
                   "kin_x1": -0.015, "kin_y1": 0.012},
 }
 
+def _full_vehicle(*, seed: Optional[int] = 0, noise_pct: Optional[float] = None) -> RigModel:
+    """The 12-channel full vehicle (:class:`rig_sim.core.vehicle.FullVehicleRig`) with its noise."""
+    from .vehicle import FullVehicleRig
+    return FullVehicleRig(seed=seed, **({} if noise_pct is None or noise_pct < 0 else {"noise_pct": noise_pct}))
+
+
 ZOO: dict[str, Optional[RigFactory]] = {
     "corner": _suspension("corner", ZOO_PARAMS["corner"]),
     "linear": linear_rig,
@@ -112,7 +118,7 @@ ZOO: dict[str, Optional[RigFactory]] = {
     "strut-friction": _suspension("strut-friction", ZOO_PARAMS["strut-friction"]),
     "resonance": resonance_rig,
     "reference": _suspension("reference", ZOO_PARAMS["reference"], default_noise=0.005),
-    "full-vehicle": None,       # the 12-channel full vehicle: another issue fills this slot
+    "full-vehicle": _full_vehicle,
 }
 
 #: the target of each preset as a scale of the default target (1.0: the default target as is)
@@ -136,7 +142,8 @@ ZOO_DOC: dict[str, str] = {
     "reference": "bump stop as bump-stop, longitudinal piston 0.4e-3 m^2 (default 1.19e-3: 7.8 MPa at the "
                  "target's 3.1 kN peak, so the valve's flow gain sqrt(Ps - PL) drops with load), elastokinematic "
                  "coupling halved, noise 0.005 % of 25 kN; target: the default target",
-    "full-vehicle": "reserved for the 12-channel full vehicle (another issue)",
+    "full-vehicle": "the 12-channel full vehicle (rig full_vehicle): four corners coupled through the body on "
+                    "isolators, 12 drives and 12 spindle forces; target: its own 12-channel target",
 }
 
 ZOO_NAMES: tuple[str, ...] = tuple(n for n, f in ZOO.items() if f is not None)
@@ -152,11 +159,13 @@ def make_zoo_rig(name: str, *, seed: int = 0, noise_pct: Optional[float] = None)
 
 
 def zoo_target(name: str, default_target: np.ndarray) -> np.ndarray:
-    """The target of preset ``name`` (samples x 3, N), made from the suite's default target.
+    """The target of preset ``name`` (samples x channels, N), made from the suite's default target.
 
-    ``default_target`` is ``ilc_drivefile.core.targets.default_target().data`` (21 s at 256 Hz;
-    passed in so that rig_sim does not depend on the ILC package); every preset's target is it
-    times :data:`ZOO_TARGET_SCALE` (1.0 for all of today's presets).
+    ``default_target`` is the shipped target for the rig's channels,
+    ``ilc_drivefile.core.targets.default_target_for(rig.response_channels).data`` (21 s at
+    256 Hz; the 12-channel one for the full vehicle; passed in so that rig_sim does not depend
+    on the ILC package); every preset's target is it times :data:`ZOO_TARGET_SCALE` (1.0 for
+    all of today's presets).
     """
     if name not in ZOO_TARGET_SCALE or ZOO.get(name) is None:
         raise ValueError(f"zoo rig {name!r} has no target; choose one of {', '.join(ZOO_NAMES)}")
