@@ -64,8 +64,8 @@ def _check_run(root: Path, code: int, out: str, err: str) -> str:
         for p in run.iterdir():
             assert not p.name.endswith(".tmp"), f"temporary file left: {p}"
             _valid(p)
-        if any(p.name.startswith("drive_k") for p in run.iterdir()):
-            assert (run / "drive_final.drv").exists() or "drive_final" not in err
+        if "drive_final" in lines[0]:   # the final drive failed: the checkpoint and the iterations' drives keep it
+            assert (run / "checkpoint.npz").exists() and any(p.name.startswith("drive_k") for p in run.iterdir())
     return "incomplete"
 
 

@@ -385,6 +385,26 @@ def test_a_failing_disk_never_stops_the_campaign(tmp_path, monkeypatch):
     assert rec.error is not None
 
 
+def test_drain_answers_at_once_after_the_file_failed(tmp_path, monkeypatch):
+    """A failed file drops later jobs but never the barrier a checkpoint waits on (a full disk
+    once made every checkpoint wait the whole drain timeout)."""
+    import time
+    from ilc_drivefile.record import mcapfile
+    from ilc_drivefile.record.worker import RecordWorker
+    worker = RecordWorker(tmp_path / "w.mcap", library="test")
+
+    def full(self, entries):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(mcapfile.McapFile, "write_chunk", full)
+    worker.submit(lambda w: w.file.write_chunk([]))
+    t0 = time.monotonic()
+    assert worker.drain(timeout=30.0) and worker.drain(timeout=30.0)
+    assert time.monotonic() - t0 < 5.0
+    assert worker.error is not None and "No space left" in str(worker.error)
+    worker.close()
+
+
 def test_a_record_that_cannot_be_created_is_one_output_error(tmp_path):
     from ilc_drivefile.core.atomic import OutputError
     from rig_sim.core.published import benign_linear_rig

@@ -31,6 +31,16 @@ ROWS_CHUNK_BYTES = 4 << 20       # frames are split into chunks of about this (u
 _STOP = object()
 
 
+class _Barrier:
+    """A job that only tells its waiter every job queued before it has been handled."""
+
+    def __init__(self, done: threading.Event) -> None:
+        self.done = done
+
+    def __call__(self, worker: "RecordWorker") -> None:
+        self.done.set()
+
+
 def qos_metadata(profile_name: str) -> dict[str, str]:
     """Channel metadata ``offered_qos_profiles`` of a :mod:`rig_contract.qos` profile."""
     from rig_contract import qos
@@ -84,7 +94,7 @@ class RecordWorker:
     def drain(self, timeout: Optional[float] = None) -> bool:
         """Wait until every job queued so far is written; False on timeout."""
         done = threading.Event()
-        self._jobs.put((lambda w: done.set(), False))
+        self._jobs.put((_Barrier(done), False))
         return done.wait(timeout)
 
     def close(self) -> None:
@@ -110,7 +120,7 @@ class RecordWorker:
                 break
             job, slot = item
             try:
-                if self.error is None:
+                if self.error is None or isinstance(job, _Barrier):   # a barrier answers even after a failure
                     job(self)
             except Exception as exc:  # the record must never stop the campaign: keep the reason
                 self._fail(exc)
