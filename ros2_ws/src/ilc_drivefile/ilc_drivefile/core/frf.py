@@ -19,14 +19,17 @@ class FrfEstimate:
     averages: int
 
 
-def _segments(x: np.ndarray, nfft: int, step: int, window: np.ndarray) -> np.ndarray:
-    """Detrended (mean-removed), windowed segments' spectra: (segments, F, channels)."""
-    n = x.shape[0]
-    starts = np.arange(0, n - nfft + 1, step)
+#: spectra of the segments held at once by :func:`h1_frf`, bytes (the sums are streamed over blocks)
+SEGMENT_BLOCK_BYTES = 1 << 25
+
+
+def _segments(x: np.ndarray, starts: np.ndarray, nfft: int, window: np.ndarray) -> np.ndarray:
+    """Detrended (mean-removed), windowed spectra of the segments at ``starts``: (F, channels, segments)."""
     idx = starts[:, None] + np.arange(nfft)[None, :]
     seg = x[idx]                               # (S, nfft, C)
-    seg = seg - seg.mean(axis=1, keepdims=True)
-    return np.fft.rfft(seg * window[None, :, None], axis=1)
+    seg -= seg.mean(axis=1, keepdims=True)
+    seg *= window[None, :, None]
+    return np.ascontiguousarray(np.fft.rfft(seg, axis=1).transpose(1, 2, 0))
 
 
 def h1_frf(drive: np.ndarray, response: np.ndarray, sample_rate: float, *,
@@ -35,7 +38,9 @@ def h1_frf(drive: np.ndarray, response: np.ndarray, sample_rate: float, *,
 
     S_yu[m, a] = E[Y_m conj(U_a)] and S_uu[a, b] = E[U_a conj(U_b)], averaged over
     Hann-windowed segments of ``nfft`` samples with ``overlap``. Also returns each
-    response's multiple coherence (G S_uu G^H)_mm / S_yy,mm.
+    response's multiple coherence (G S_uu G^H)_mm / S_yy,mm. The sums are accumulated over
+    blocks of segments with one matmul per line and block (the segments' spectra are never
+    all held at once), so a long or wide identification costs its spectra of one block.
     """
     drive = np.asarray(drive, dtype=np.float64)
     response = np.asarray(response, dtype=np.float64)
@@ -45,25 +50,33 @@ def h1_frf(drive: np.ndarray, response: np.ndarray, sample_rate: float, *,
         raise ValueError(f"identification record of {drive.shape[0]} samples is shorter than nfft={nfft}")
     step = max(1, int(round(nfft * (1.0 - overlap))))
     win = get_window(window, nfft)
-    U = _segments(drive, nfft, step, win)      # (S, F, N)
-    Y = _segments(response, nfft, step, win)   # (S, F, M)
-    s_yu = np.einsum("sfm,sfa->fma", Y, U.conj())
-    s_uu = np.einsum("sfa,sfb->fab", U, U.conj())
-    s_yy = np.einsum("sfm,sfm->fm", Y, Y.conj()).real
+    n, m = drive.shape[1], response.shape[1]
+    nf = nfft // 2 + 1
+    starts = np.arange(0, drive.shape[0] - nfft + 1, step)
+    per_block = max(1, SEGMENT_BLOCK_BYTES // (16 * nf * (n + m) + 8 * nfft * (n + m)))
+    s_yu = np.zeros((nf, m, n), dtype=np.complex128)
+    s_uu = np.zeros((nf, n, n), dtype=np.complex128)
+    s_yy = np.zeros((nf, m))
+    for a in range(0, starts.size, per_block):
+        block = starts[a:a + per_block]
+        u = _segments(drive, block, nfft, win)       # (F, N, S)
+        y = _segments(response, block, nfft, win)    # (F, M, S)
+        uh = np.conj(u.transpose(0, 2, 1))           # (F, S, N)
+        s_yu += np.matmul(y, uh)
+        s_uu += np.matmul(u, uh)
+        s_yy += np.sum(y.real ** 2 + y.imag ** 2, axis=2)
     # G S_uu = S_yu  ->  G = S_yu S_uu^-1, solved per line via the transposed system
-    n = drive.shape[1]
     reg = 1e-12 * np.trace(s_uu, axis1=1, axis2=2).real[:, None, None] * np.eye(n) / n
-    s_uu_r = s_uu + reg
-    frf = np.linalg.solve(np.swapaxes(s_uu_r, 1, 2), np.swapaxes(s_yu, 1, 2))
+    frf = np.linalg.solve(np.swapaxes(s_uu + reg, 1, 2), np.swapaxes(s_yu, 1, 2))
     frf = np.swapaxes(frf, 1, 2)
-    explained = np.einsum("fma,fab,fmb->fm", frf, s_uu, frf.conj()).real
+    explained = np.sum((np.matmul(frf, s_uu) * frf.conj()).real, axis=2)
     with np.errstate(divide="ignore", invalid="ignore"):
         coh = np.where(s_yy > 0, explained / s_yy, 0.0)
     freqs = np.fft.rfftfreq(nfft, 1.0 / sample_rate)
-    return FrfEstimate(freqs=freqs, frf=frf, coherence=np.clip(coh, 0.0, 1.0),
+    return FrfEstimate(freqs=freqs, frf=np.ascontiguousarray(frf), coherence=np.clip(coh, 0.0, 1.0),
                        drive_rms=np.sqrt(np.mean((drive - drive.mean(0)) ** 2, axis=0)),
                        response_rms=np.sqrt(np.mean((response - response.mean(0)) ** 2, axis=0)),
-                       averages=int(U.shape[0]))
+                       averages=int(starts.size))
 
 
 def impedance(frf: np.ndarray, freqs: np.ndarray, *, band: tuple[float, float],
@@ -96,11 +109,71 @@ def impedance(frf: np.ndarray, freqs: np.ndarray, *, band: tuple[float, float],
     return z
 
 
-def interpolate_lines(freqs: np.ndarray, values: np.ndarray, new_freqs: np.ndarray) -> np.ndarray:
-    """Linear interpolation of a complex per-line matrix (F, ...) onto ``new_freqs``; zero outside."""
-    flat = values.reshape(values.shape[0], -1)
-    out = np.empty((new_freqs.size, flat.shape[1]), dtype=np.complex128)
-    for j in range(flat.shape[1]):
-        out[:, j] = (np.interp(new_freqs, freqs, flat[:, j].real, left=0.0, right=0.0)
-                     + 1j * np.interp(new_freqs, freqs, flat[:, j].imag, left=0.0, right=0.0))
-    return out.reshape((new_freqs.size,) + values.shape[1:])
+def _interval_runs(freqs: np.ndarray, new_freqs: np.ndarray) -> list[tuple[int, int, int, np.ndarray]]:
+    """The sorted ``new_freqs`` inside [freqs[0], freqs[-1]] grouped by FRF interval:
+    (first, stop, j, w) with new lines [first, stop) between freqs[j] and freqs[j + 1] at weights w."""
+    if freqs.size < 2:
+        raise ValueError("interpolation needs at least two lines")
+    idx = np.clip(np.searchsorted(freqs, new_freqs, side="right") - 1, 0, freqs.size - 2)
+    inside = (new_freqs >= freqs[0]) & (new_freqs <= freqs[-1])
+    runs = []
+    cuts = np.flatnonzero(np.diff(idx) != 0) + 1
+    for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, new_freqs.size]):
+        sel = np.arange(lo, hi)[inside[lo:hi]]
+        if sel.size:
+            j = int(idx[lo])
+            w = (new_freqs[sel] - freqs[j]) / (freqs[j + 1] - freqs[j])
+            runs.append((int(sel[0]), int(sel[-1]) + 1, j, w))
+    return runs
+
+
+def _sorted(x: np.ndarray) -> bool:
+    return bool(x.size < 2 or np.all(np.diff(x) >= 0))
+
+
+def interpolate_lines(freqs: np.ndarray, values: np.ndarray, new_freqs: np.ndarray,
+                      dtype: type = np.complex128) -> np.ndarray:
+    """Linear interpolation of a complex per-line matrix (F, ...) onto ``new_freqs``; zero outside.
+
+    Written interval by interval of the FRF lines straight into the result (of ``dtype``), so
+    the only temporary is one interval's lines: Z of eq 2 on a record's lines costs its own
+    size. ``new_freqs`` in any order (sorted ones take the fast path).
+    """
+    freqs = np.asarray(freqs, dtype=np.float64)
+    new_freqs = np.asarray(new_freqs, dtype=np.float64)
+    if not _sorted(new_freqs):
+        order = np.argsort(new_freqs, kind="stable")
+        out = np.empty((new_freqs.size,) + values.shape[1:], dtype=dtype)
+        out[order] = interpolate_lines(freqs, values, new_freqs[order], dtype)
+        return out
+    out = np.zeros((new_freqs.size,) + values.shape[1:], dtype=dtype)
+    if freqs.size == 1:
+        out[new_freqs == freqs[0]] = values[0]
+        return out
+    for lo, hi, j, w in _interval_runs(freqs, new_freqs):
+        w = w.reshape((-1,) + (1,) * (values.ndim - 1))
+        out[lo:hi] = values[j] + w * (values[j + 1] - values[j])
+    return out
+
+
+def interpolated_matvec(freqs: np.ndarray, values: np.ndarray, new_freqs: np.ndarray,
+                        vectors: np.ndarray) -> np.ndarray:
+    """``out[l] = V(f_l) @ vectors[l]`` with V (F, N, M) linearly interpolated onto the sorted ``new_freqs``.
+
+    Equal to ``line_matvec(interpolate_lines(freqs, values, new_freqs), vectors)`` without
+    making the interpolated lines: per FRF interval p + w (q - p) with p = V_j x, q = V_{j+1} x
+    (stacked matrix-vector products; GEMMs of a whole interval would start BLAS threads).
+    Zero outside [freqs[0], freqs[-1]]. Used for the response predicted through G (eq 1).
+    """
+    freqs = np.asarray(freqs, dtype=np.float64)
+    new_freqs = np.asarray(new_freqs, dtype=np.float64)
+    if not _sorted(new_freqs):
+        raise ValueError("interpolated_matvec: new_freqs must be ascending")
+    out = np.zeros((new_freqs.size, values.shape[1]), dtype=np.result_type(values.dtype, vectors.dtype))
+    for lo, hi, j, w in _interval_runs(freqs, new_freqs):
+        # both neighbours at once, as stacked matrix-vector products (no BLAS threads for 24 x 24)
+        pq = np.matmul(values[j:j + 2, None], vectors[None, lo:hi, :, None])[..., 0]     # (2, l, N)
+        p = pq[0]
+        p += w[:, None] * (pq[1] - p)
+        out[lo:hi] = p
+    return out

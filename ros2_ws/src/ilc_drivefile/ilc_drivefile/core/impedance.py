@@ -12,6 +12,7 @@ import numpy as np
 
 from .frf import FrfEstimate, impedance, interpolate_lines
 from .ilc import apply_lines, broyden_lines
+from .spectra import inband_spectrum
 
 
 class Impedance:
@@ -52,9 +53,9 @@ class Impedance:
 
         See :func:`ilc_drivefile.core.ilc.broyden_lines` for the lines skipped.
         """
-        n = self.lines.shape[0]
-        s = np.fft.rfft(drive_step, axis=0)[:n].astype(self.lines.dtype, copy=False)
-        dy = np.fft.rfft(response_step, axis=0)[:n].astype(self.lines.dtype, copy=False)
+        n, dt = self.lines.shape[0], self.lines.dtype.type
+        s = inband_spectrum(drive_step, n, dt)
+        dy = inband_spectrum(response_step, n, dt)
         return broyden_lines(self.lines, s, dy, min_relative_energy=min_relative_energy, min_cosine=min_cosine,
                              max_relative_correction=max_relative_correction)
 
@@ -100,5 +101,4 @@ def record_impedance(estimate: FrfEstimate, *, band: tuple[float, float], sample
     f_zero = float(above[0]) if above.size else np.inf
     record_freqs = np.fft.rfftfreq(int(num_samples), 1.0 / float(sample_rate))
     stored = int(np.searchsorted(record_freqs, f_zero, side="left"))
-    lines = interpolate_lines(estimate.freqs, z, record_freqs[:stored]).astype(dtype, copy=False)
-    return Impedance(lines, num_samples)
+    return Impedance(interpolate_lines(estimate.freqs, z, record_freqs[:stored], dtype=dtype), num_samples)
