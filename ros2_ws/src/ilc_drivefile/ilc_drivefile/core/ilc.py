@@ -10,8 +10,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .spectra import inband_spectrum, record_from_lines
+
 if TYPE_CHECKING:
     from .impedance import Impedance
+
+
+#: FFT lines per block of the per-line products (temporaries of a block: lines x N x M)
+LINE_BLOCK = 4096
 
 
 def apply_lines(lines: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -19,26 +25,30 @@ def apply_lines(lines: np.ndarray, x: np.ndarray) -> np.ndarray:
 
     y = IFFT(H(f) X(f)), the product taken on each FFT line; this treats the record as
     periodic, which is why targets and drives carry ramps at both ends. ``lines`` may cover
-    only the first L of the record's lines (the rest are zero).
+    only the first L of the record's lines (the rest are zero). Only those lines of X are
+    made (:mod:`.spectra`), at the precision of ``lines``.
     """
-    n = x.shape[0]
-    spec = np.fft.rfft(x, axis=0)                       # (L_record, M)
-    if lines.shape[0] > spec.shape[0]:
-        raise ValueError(f"{lines.shape[0]} lines for a record with {spec.shape[0]} FFT lines")
-    out = np.zeros((spec.shape[0], lines.shape[1]), dtype=np.result_type(lines.dtype, spec.dtype))
-    out[:lines.shape[0]] = line_matvec(lines, spec[:lines.shape[0]])
-    return np.fft.irfft(out, n=n, axis=0)
+    spec = inband_spectrum(x, lines.shape[0], dtype=_work_dtype(lines))
+    return record_from_lines(line_matvec(lines, spec), x.shape[0])
 
 
-def line_matvec(lines: np.ndarray, vectors: np.ndarray, block: int = 16384) -> np.ndarray:
+def _work_dtype(lines: np.ndarray) -> type:
+    return lines.dtype.type if np.issubdtype(lines.dtype, np.complexfloating) else np.complex128
+
+
+def line_matvec(lines: np.ndarray, vectors: np.ndarray, block: int = LINE_BLOCK) -> np.ndarray:
     """``out[l] = lines[l] @ vectors[l]`` for every line: (L, N, M) x (L, M) -> (L, N).
 
-    Computed in blocks of lines so the temporaries stay small for long records.
+    Computed in blocks of lines so the temporaries stay small for long records, at the
+    precision of ``lines`` (complex64 lines take the vectors to complex64 block by block,
+    rather than a complex128 copy of the lines); the result has the common dtype.
     """
     out = np.empty((lines.shape[0], lines.shape[1]), dtype=np.result_type(lines.dtype, vectors.dtype))
+    work = _work_dtype(lines) if np.iscomplexobj(lines) else out.dtype
     for a in range(0, lines.shape[0], block):
         b = min(a + block, lines.shape[0])
-        out[a:b] = np.matmul(lines[a:b], vectors[a:b, :, None])[..., 0]
+        v = vectors[a:b].astype(work, copy=False)
+        out[a:b] = np.matmul(lines[a:b], v[:, :, None])[..., 0]
     return out
 
 
@@ -66,9 +76,12 @@ def classical_update(drive: np.ndarray, impedance_lines: "np.ndarray | Impedance
 
 
 def weighted_inner(a: np.ndarray, b: np.ndarray, weights: np.ndarray) -> float:
-    """<a, b> = sum over samples and channels of w_c^2 a b (real signals; Parseval of eq 10's norm)."""
+    """<a, b> = sum over samples and channels of w_c^2 a b (real signals; Parseval of eq 10's norm).
+
+    Per-channel sums by ``einsum`` (no samples x channels temporary).
+    """
     w2 = np.asarray(weights, dtype=np.float64) ** 2
-    return float(np.sum(a * b * w2[None, :]))
+    return float(np.einsum("ij,ij->j", a, b) @ w2)
 
 
 def optimal_gain(error: np.ndarray, estimating_increment: np.ndarray, step: float,
@@ -101,15 +114,24 @@ def broyden_update(impedance_lines: np.ndarray, drive_step: np.ndarray, response
     :func:`broyden_lines` for the lines skipped.
     """
     out = impedance_lines.copy()
-    mask = broyden_lines(out, np.fft.rfft(drive_step, axis=0)[:out.shape[0]],
-                         np.fft.rfft(response_step, axis=0)[:out.shape[0]], min_relative_energy=min_relative_energy,
-                         min_cosine=min_cosine, max_relative_correction=max_relative_correction)
+    n = out.shape[0]
+    mask = broyden_lines(out, inband_spectrum(drive_step, n, out.dtype.type), inband_spectrum(response_step, n, out.dtype.type),
+                         min_relative_energy=min_relative_energy, min_cosine=min_cosine,
+                         max_relative_correction=max_relative_correction)
     return out, mask
+
+
+def active_lines(lines: np.ndarray, block: int = LINE_BLOCK) -> np.ndarray:
+    """Which lines of ``lines`` (L, N, M) are not all zero, block by block."""
+    out = np.empty(lines.shape[0], dtype=bool)
+    for a in range(0, lines.shape[0], block):
+        out[a:a + block] = np.any(lines[a:a + block] != 0, axis=(1, 2))
+    return out
 
 
 def broyden_lines(lines: np.ndarray, s: np.ndarray, dy: np.ndarray, *, min_relative_energy: float = 1e-4,
                   min_cosine: float = 1e-3, max_relative_correction: float = np.inf,
-                  block: int = 16384) -> np.ndarray:
+                  block: int = LINE_BLOCK) -> np.ndarray:
     """Eq 19 in place on per-line matrices ``lines`` (L, N, M), given the spectra s (L, N), dy (L, M).
 
     Lines are skipped (left unchanged) where they carry little energy (|s|^2 below
@@ -119,20 +141,20 @@ def broyden_lines(lines: np.ndarray, s: np.ndarray, dy: np.ndarray, *, min_relat
     ``max_relative_correction`` (|s - Z dy| > that times |s|: more likely noise or a
     nonlinear product from other lines than a model error). The denominator is s^H Z dy:
     the printed <Z dy, s> is its complex conjugate, and only s^H Z dy makes the secant
-    condition Z_{k+1} dy = s hold. Works in blocks of lines (no full copy). Returns the mask
-    of updated lines.
+    condition Z_{k+1} dy = s hold. Works in blocks of lines, in place and at the precision
+    of ``lines`` (no copy of Z); skipped lines get a zero correction. Returns the mask of
+    updated lines.
     """
     n_lines = lines.shape[0]
-    s_norm2 = np.sum(np.abs(s) ** 2, axis=1)
-    active = np.empty(n_lines, dtype=bool)
-    for a in range(0, n_lines, block):
-        active[a:a + block] = np.any(lines[a:a + block] != 0, axis=(1, 2))
+    s = s.astype(lines.dtype, copy=False)
+    dy = dy.astype(lines.dtype, copy=False)
+    s_norm2 = np.sum(s.real.astype(np.float64) ** 2 + s.imag.astype(np.float64) ** 2, axis=1)
+    active = active_lines(lines, block)
     floor = min_relative_energy * (s_norm2[active].max() if active.any() else 0.0)
     mask = np.zeros(n_lines, dtype=bool)
     for a in range(0, n_lines, block):
         b = min(a + block, n_lines)
-        z = lines[a:b]
-        sb = s[a:b]
+        z, sb = lines[a:b], s[a:b]
         zdy = np.matmul(z, dy[a:b, :, None])[..., 0]                   # Z dy, (l, N)
         den = np.sum(sb.conj() * zdy, axis=1)                          # s^H Z dy
         zdy_norm = np.sqrt(np.sum(np.abs(zdy) ** 2, axis=1))
@@ -141,12 +163,14 @@ def broyden_lines(lines: np.ndarray, s: np.ndarray, dy: np.ndarray, *, min_relat
         m = (active[a:b] & (s_norm2[a:b] > floor) & (np.abs(den) > min_cosine * sn * zdy_norm)
              & (corr <= max_relative_correction * sn) & (np.abs(den) > 0))
         mask[a:b] = m
-        if m.any():
-            idx = np.flatnonzero(m)
-            zm = z[idx]
-            sh_z = np.matmul(sb[idx].conj()[:, None, :], zm)[:, 0, :]    # s^H Z, (l, M)
-            # (I + (s - Z dy) s^H / den) Z  ==  Z + outer(s - Z dy, s^H Z) / den
-            z[idx] = zm + ((sb[idx] - zdy[idx])[:, :, None] * sh_z[:, None, :]) / den[idx][:, None, None]
+        if not m.any():
+            continue
+        # (I + (s - Z dy) s^H / den) Z  ==  Z + outer((s - Z dy) / den, s^H Z); zero where skipped
+        coef = np.where(m, 1.0 / np.where(m, den, 1.0), 0.0).astype(lines.dtype)
+        left = (sb - zdy) * coef[:, None]                              # (l, N)
+        sh_z = np.matmul(sb.conj()[:, None, :], z)[:, 0, :]            # s^H Z, (l, M)
+        for i in range(z.shape[1]):                                    # row by row: no (l, N, M) temporary
+            z[:, i, :] += left[:, i, None] * sh_z
     return mask
 
 
@@ -175,27 +199,39 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     if mode == "global":
         return np.array([glob])
     if mode == "channel":
-        num = np.sum(increment * error, axis=0)
-        den = np.sum(increment * increment, axis=0)
+        num = np.einsum("ij,ij->j", increment, error)
+        den = np.einsum("ij,ij->j", increment, increment)
         p = np.broadcast_to(played, (error.shape[1],))
         ok = den > 1e-12 * max(den.max(), 1e-300)
         return np.where(ok, p * num / np.where(ok, den, 1.0), glob)
     if mode == "band":
         if band_index is None:
             raise ValueError("band mode needs band_index")
-        de = np.fft.rfft(increment, axis=0) * w[None, :]
-        ee = np.fft.rfft(error, axis=0) * w[None, :]
+        num_l, den_l = _line_products(increment, error, w)
         nb = int(band_index.max()) + 1
-        out = np.empty(nb)
+        sel = band_index >= 0
+        den = np.bincount(band_index[sel], weights=den_l[sel], minlength=nb)
+        num = np.bincount(band_index[sel], weights=num_l[sel], minlength=nb)
         p = np.broadcast_to(played, (nb,))
-        tot = np.sum(np.abs(de) ** 2)
-        for b in range(nb):
-            sel = band_index == b
-            den = np.sum(np.abs(de[sel]) ** 2)
-            num = np.sum((de[sel].conj() * ee[sel]).real)
-            out[b] = p[b] * num / den if den > 1e-6 * tot else glob
-        return out
+        ok = den > 1e-6 * den_l.sum()
+        return np.where(ok, p * num / np.where(ok, den, 1.0), glob)
     raise ValueError(f"unknown gain mode {mode!r}; choose one of {', '.join(GAIN_MODES)}")
+
+
+def _line_products(increment: np.ndarray, error: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per FFT line: Re sum_c w_c^2 conj(dE_c) E_c and sum_c w_c^2 |dE_c|^2 (the band gains' sums).
+
+    One channel at a time (no record-sized spectra).
+    """
+    lines = increment.shape[0] // 2 + 1
+    num, den = np.zeros(lines), np.zeros(lines)
+    for c in range(increment.shape[1]):
+        de = np.fft.rfft(increment[:, c])
+        ee = np.fft.rfft(error[:, c])
+        w2 = float(weights[c]) ** 2
+        num += w2 * (de.real * ee.real + de.imag * ee.imag)
+        den += w2 * (de.real ** 2 + de.imag ** 2)
+    return num, den
 
 
 def apply_gains(direction: np.ndarray, gains: np.ndarray, *, mode: str,
@@ -208,9 +244,11 @@ def apply_gains(direction: np.ndarray, gains: np.ndarray, *, mode: str,
     if mode == "band":
         if band_index is None:
             raise ValueError("band mode needs band_index")
-        spec = np.fft.rfft(direction, axis=0)
         scale = np.where(band_index >= 0, gains[np.clip(band_index, 0, None)], 0.0)
-        return np.fft.irfft(spec * scale[:, None], n=direction.shape[0], axis=0)
+        lines = int(np.flatnonzero(scale)[-1]) + 1 if np.any(scale) else 0
+        spec = inband_spectrum(direction, lines)
+        spec *= scale[:lines, None]
+        return record_from_lines(spec, direction.shape[0])
     raise ValueError(f"unknown gain mode {mode!r}")
 
 
