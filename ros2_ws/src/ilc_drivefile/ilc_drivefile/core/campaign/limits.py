@@ -4,6 +4,13 @@ A drive the strategy proposes is u = u_k + delta. If it would cross a drive limi
 response predicted through the identified FRF, y_k + G delta (eq 1, linear about the last
 playout), would cross a response limit, the step is scaled back: the largest s in [0, 1]
 with every sample inside the limits is found in closed form (the constraint is linear in s).
+
+At full-vehicle scale (24 channels x 30 min) a record is 177 MB, so the guard works in
+chunks of samples: a drive (or predicted response) whose every sample is inside the limits
+is passed after one pass of peaks; the closed form is evaluated only when a limit can bind.
+G is applied on the record's lines straight from the FRF lines (interpolated per FRF
+interval, :func:`~ilc_drivefile.core.frf.interpolated_matvec`): G is never stored on the
+record's lines.
 """
 from __future__ import annotations
 
@@ -12,11 +19,13 @@ from typing import Optional
 
 import numpy as np
 
-from ..frf import FrfEstimate, interpolate_lines
-from ..ilc import apply_lines
+from ..frf import FrfEstimate, interpolated_matvec
+from ..spectra import inband_spectrum, record_from_lines
 
 #: limits are met with this relative margin, so rounding never lands a sample on the wrong side
 LIMIT_MARGIN = 1e-6
+#: samples per chunk of the limit checks
+CHUNK_ROWS = 65536
 
 
 @dataclass(frozen=True)
@@ -33,22 +42,43 @@ class LimitScale:
         return self.scale < 1.0
 
 
-def largest_scale(current: np.ndarray, step: np.ndarray, limits: np.ndarray) -> tuple[float, int, int]:
+def largest_scale(current: Optional[np.ndarray], step: np.ndarray, limits: np.ndarray) -> tuple[float, int, int]:
     """Largest s in [0, 1] with |current + s step| <= limits on every sample and channel.
 
     Returns (s, channel, sample) of the binding constraint (channel -1 when s = 1). A sample
-    already outside its limit gives s = 0.
+    already outside its limit and moving further out gives s = 0. ``current`` None is zero.
+    Chunked over samples; the binding constraint is the first minimum in sample order.
     """
     lim = np.asarray(limits, dtype=np.float64)[None, :] * (1.0 - LIMIT_MARGIN)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        up = np.where(step > 0, (lim - current) / np.where(step > 0, step, 1.0), np.inf)
-        down = np.where(step < 0, (lim + current) / np.where(step < 0, -step, 1.0), np.inf)
-    bound = np.minimum(up, down)
-    i, c = np.unravel_index(int(np.argmin(bound)), bound.shape)
-    s = float(bound[i, c])
-    if s >= 1.0:
+    best, where = np.inf, (-1, -1)
+    for a in range(0, step.shape[0], CHUNK_ROWS):
+        st = step[a:a + CHUNK_ROWS]
+        cur = current[a:a + CHUNK_ROWS] if current is not None else np.zeros_like(st)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(st > 0, (lim - cur) / np.where(st > 0, st, 1.0), np.inf)
+            down = np.where(st < 0, (lim + cur) / np.where(st < 0, -st, 1.0), np.inf)
+        bound = np.minimum(up, down)
+        k = int(np.argmin(bound))
+        if bound.flat[k] < best:
+            best = float(bound.flat[k])
+            i, c = np.unravel_index(k, bound.shape)
+            where = (int(c), int(a + i))
+    if best >= 1.0:
         return 1.0, -1, -1
-    return max(s, 0.0), int(c), int(i)
+    return max(best, 0.0), where[0], where[1]
+
+
+def within(limits: np.ndarray, x: np.ndarray, y: Optional[np.ndarray] = None) -> bool:
+    """Whether every sample of x (+ y) is inside ``limits`` with the margin (chunked peaks).
+
+    True implies :func:`largest_scale` gives 1 for the step to x (+ y).
+    """
+    lim = np.asarray(limits, dtype=np.float64) * (1.0 - LIMIT_MARGIN)
+    for a in range(0, x.shape[0], CHUNK_ROWS):
+        v = x[a:a + CHUNK_ROWS] if y is None else x[a:a + CHUNK_ROWS] + y[a:a + CHUNK_ROWS]
+        if np.any(np.max(np.abs(v), axis=0) > lim):
+            return False
+    return True
 
 
 class LimitGuard:
@@ -57,32 +87,45 @@ class LimitGuard:
     def __init__(self, drive_limits: Optional[np.ndarray], response_limits: Optional[np.ndarray]) -> None:
         self.drive_limits = _limits(drive_limits)
         self.response_limits = _limits(response_limits)
-        self._frf_lines: Optional[np.ndarray] = None
+        self._frf: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None   # FRF freqs, lines, record freqs
+
+    @property
+    def has_model(self) -> bool:
+        """Whether an FRF estimate is set for the response prediction."""
+        return self._frf is not None
 
     def use_estimate(self, estimate: FrfEstimate, sample_rate: float, num_samples: int,
                      band: tuple[float, float]) -> None:
-        """G on the record's lines up to the band's upper edge (zero above), for the prediction."""
+        """G (eq 1) on the record's lines up to the band's upper edge (zero above), for the prediction."""
         freqs = np.fft.rfftfreq(int(num_samples), 1.0 / float(sample_rate))
         stored = int(np.searchsorted(freqs, band[1], side="right"))
         inband = (estimate.freqs >= 0) & (estimate.freqs <= band[1])
-        self._frf_lines = interpolate_lines(estimate.freqs[inband], estimate.frf[inband], freqs[:stored])
+        self._frf = (estimate.freqs[inband], np.ascontiguousarray(estimate.frf[inband]), freqs[:stored])
+
+    def predicted_step(self, step: np.ndarray) -> np.ndarray:
+        """G delta for a drive step delta (samples x drives): IFFT(G(f) FFT(delta)) on the record lines."""
+        assert self._frf is not None
+        f_frf, frf, f_rec = self._frf
+        spec = inband_spectrum(step, f_rec.size)
+        return record_from_lines(interpolated_matvec(f_frf, frf, f_rec, spec), step.shape[0])
 
     def check(self, drive_now: np.ndarray, drive_next: np.ndarray,
               response_now: Optional[np.ndarray]) -> LimitScale:
         """The scale for the step from ``drive_now`` to ``drive_next`` (``response_now``: y_k, None at rest)."""
-        step = drive_next - drive_now
         best = LimitScale(1.0)
-        if self.drive_limits is not None and self.drive_limits.size == step.shape[1]:
-            s, c, i = largest_scale(drive_now, step, self.drive_limits)
-            if s < best.scale:
-                best = LimitScale(s, "drive", c, i)
-        if (self.response_limits is not None and self._frf_lines is not None
-                and self.response_limits.size == self._frf_lines.shape[1]):
-            predicted_step = apply_lines(self._frf_lines, step)
-            y0 = response_now if response_now is not None else np.zeros_like(predicted_step)
-            s, c, i = largest_scale(y0, predicted_step, self.response_limits)
-            if s < best.scale:
-                best = LimitScale(s, "response", c, i)
+        n_drive = drive_next.shape[1]
+        if self.drive_limits is not None and self.drive_limits.size == n_drive:
+            if not within(self.drive_limits, drive_next):
+                s, c, i = largest_scale(drive_now, drive_next - drive_now, self.drive_limits)
+                if s < best.scale:
+                    best = LimitScale(s, "drive", c, i)
+        if (self.response_limits is not None and self._frf is not None
+                and self.response_limits.size == self._frf[1].shape[1]):
+            predicted = self.predicted_step(drive_next - drive_now)
+            if not within(self.response_limits, predicted, response_now):
+                s, c, i = largest_scale(response_now, predicted, self.response_limits)
+                if s < best.scale:
+                    best = LimitScale(s, "response", c, i)
         return best
 
 

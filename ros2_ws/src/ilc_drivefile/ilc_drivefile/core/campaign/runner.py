@@ -139,7 +139,7 @@ class CampaignRunner:
         """The request kept inside the rig's limits (None: the step would have to vanish)."""
         st = self.state
         now = st.drive if st.drive is not None else np.zeros_like(request.drive)
-        if st.estimate is not None and self.guard.response_limits is not None and self.guard._frf_lines is None:
+        if st.estimate is not None and self.guard.response_limits is not None and not self.guard.has_model:
             self.guard.use_estimate(st.estimate, self.ctx.sample_rate, self.ctx.num_samples, self.cfg.band)
         lim = self.guard.check(now, request.drive, st.response)
         if not lim.limited:
