@@ -4,6 +4,19 @@ from __future__ import annotations
 import numpy as np
 
 
+#: rows per chunk of the chunked sums (temporaries of chunk x channels)
+CHUNK_ROWS = 65536
+
+
+def sum_squared_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per channel sum over samples of (a - b)^2, in chunks of rows (no samples x channels copy)."""
+    out = np.zeros(a.shape[1])
+    for i in range(0, a.shape[0], CHUNK_ROWS):
+        d = a[i:i + CHUNK_ROWS] - b[i:i + CHUNK_ROWS]
+        out += np.einsum("ij,ij->j", d, d)
+    return out
+
+
 def relative_rms_error_pct(target: np.ndarray, response: np.ndarray) -> np.ndarray:
     """Relative RMS error per channel in percent (paper eq 39).
 
@@ -14,9 +27,12 @@ def relative_rms_error_pct(target: np.ndarray, response: np.ndarray) -> np.ndarr
     response = np.asarray(response, dtype=np.float64)
     if target.shape != response.shape:
         raise ValueError(f"target shape {target.shape} != response shape {response.shape}")
-    err = np.sqrt(np.mean((target - response) ** 2, axis=0))
-    ref = np.sqrt(np.mean(target ** 2, axis=0))
+    if target.ndim == 1:
+        return relative_rms_error_pct(target[:, None], response[:, None])[0]
+    n = target.shape[0]
     with np.errstate(divide="ignore", invalid="ignore"):
+        err = np.sqrt(sum_squared_difference(target, response) / n)
+        ref = np.sqrt(np.einsum("ij,ij->j", target, target) / n)
         pct = np.where(ref > 0, 100.0 * err / np.where(ref > 0, ref, 1.0), np.where(err > 0, np.inf, 0.0))
     return pct
 

@@ -11,19 +11,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..ilc import weighted_inner
-from ..signals import cosine_taper, relative_rms_error_pct
+from ..signals import cosine_taper, relative_rms_error_pct, sum_squared_difference
 from .config import CampaignConfig, CampaignError
 
 
 @dataclass(frozen=True)
 class CampaignContext:
-    """What every strategy step needs and nothing changes during a campaign."""
+    """What every strategy step needs and nothing changes during a campaign.
+
+    Only the target section is kept: the played-length target (:attr:`target_ext`) is made
+    when asked for, and the error and its norm are formed from the section directly, so a
+    campaign holds one copy of a 177 MB target (24 x 30 min at 512 Hz), not two.
+    """
 
     config: CampaignConfig
     sample_rate: float
     target: np.ndarray        # the target section, samples x response channels
-    target_ext: np.ndarray    # the target with lead-in and lead-out of zeros (the played length)
     lead: int                 # lead-in (= lead-out) samples
     taper: np.ndarray         # per sample: 0 -> 1 over the lead-in, 1, 1 -> 0 over the lead-out
     weights: np.ndarray       # 1 / target RMS per channel
@@ -35,16 +38,31 @@ class CampaignContext:
     @property
     def num_samples(self) -> int:
         """Samples of every played record (target plus lead-in and lead-out)."""
-        return int(self.target_ext.shape[0])
+        return int(self.target.shape[0] + 2 * self.lead)
+
+    @property
+    def target_ext(self) -> np.ndarray:
+        """The target with lead-in and lead-out of zeros (the played length); a new array on every call."""
+        out = np.zeros((self.num_samples, self.target.shape[1]))
+        out[self.section] = self.target
+        return out
 
     def error(self, response: np.ndarray) -> np.ndarray:
         """e = r - y on the whole played record."""
-        return self.target_ext - response
+        e = np.negative(response)
+        e[self.section] += self.target
+        return e
 
     def total_error(self, response: np.ndarray) -> float:
-        """||e||^2 weighted by the target RMS per channel (eq 10's norm, relative channels)."""
-        e = self.error(response)
-        return weighted_inner(e, e, self.weights)
+        """||e||^2 weighted by the target RMS per channel (eq 10's norm, relative channels).
+
+        Summed in chunks: no copy of e = r - y.
+        """
+        sec = self.section
+        sq = sum_squared_difference(self.target, response[sec])
+        sq += np.einsum("ij,ij->j", response[:sec.start], response[:sec.start])
+        sq += np.einsum("ij,ij->j", response[sec.stop:], response[sec.stop:])
+        return float(sq @ (self.weights ** 2))
 
     def rms_error_pct(self, response: np.ndarray) -> np.ndarray:
         """Eq 39 per channel on the target section."""
@@ -61,18 +79,15 @@ def make_context(target: np.ndarray, config: CampaignConfig, sample_rate: float)
         raise CampaignError(f"target: expected samples x channels (at least 16 samples), got shape {target.shape}")
     if not np.all(np.isfinite(target)):
         raise CampaignError("target: contains NaN or Inf")
-    rms = np.sqrt(np.mean(target ** 2, axis=0))
+    rms = np.sqrt(np.einsum("ij,ij->j", target, target) / target.shape[0])
     if np.any(rms <= 0):
         c = int(np.flatnonzero(rms <= 0)[0])
         raise CampaignError(f"target: channel {c + 1} is all zero (its relative error is undefined)")
     lead = int(round(config.lead_s * fs))
     n = target.shape[0] + 2 * lead
-    target_ext = np.zeros((n, target.shape[1]))
-    target_ext[lead:lead + target.shape[0]] = target
     taper = np.ones(n)
     if lead > 0:
         edge = cosine_taper(2 * lead, lead)[:lead]
         taper[:lead] = edge
         taper[n - lead:] = edge[::-1]
-    return CampaignContext(config=config, sample_rate=fs, target=target, target_ext=target_ext, lead=lead,
-                           taper=taper, weights=1.0 / rms)
+    return CampaignContext(config=config, sample_rate=fs, target=target, lead=lead, taper=taper, weights=1.0 / rms)

@@ -72,6 +72,9 @@ def check_response(raw: Any, num_samples: int, response_channels: int) -> np.nda
         response = response[:, None]
     if response.shape != (num_samples, response_channels):
         raise RigFailure(f"rig response: shape {response.shape}, expected ({num_samples}, {response_channels})")
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(np.sum(response)):  # NaN and Inf propagate through the sum: all finite
+            return response
     bad = ~np.isfinite(response)
     if bad.any():
         i, c = np.argwhere(bad)[0]

@@ -155,9 +155,8 @@ class QnilcStrategy:
         mem = state.memory
         assert state.response is not None and state.drive is not None and mem.gains is not None
         assert mem.equiv is not None
-        e = ctx.error(state.response)
         dy = response - state.response
-        hindsight = self.rule.measure(e, dy, mem.gains)
+        hindsight = self.rule.measure(ctx.error(state.response), dy, mem.gains)   # e freed before eq 19
         mem.attempts += 1
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
         self._broyden(state, request.drive - state.drive, dy)   # eq 19: learn from every step played
