@@ -6,11 +6,11 @@ shape (L, N, M) for an impedance mapping M response channels to N drive channels
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
-from .spectra import inband_spectrum, record_from_lines
+from .spectra import filter_by_lines, inband_spectrum, record_from_lines
 
 if TYPE_CHECKING:
     from .impedance import Impedance
@@ -178,7 +178,7 @@ GAIN_MODES = ("global", "band", "channel")
 
 
 def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
-                    mode: str, band_index: np.ndarray | None = None) -> np.ndarray:
+                    mode: str, band_index: np.ndarray | None = None, complex_gain: bool = False) -> np.ndarray:
     """Optimal gains along a direction from one measured pair (eq 26, generalised).
 
     ``increment`` is the response change caused by the drive change ``played_gain`` * d
@@ -192,7 +192,14 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     - ``channel``: one gain per response channel, applied to the drive channel of the same
       index (square, diagonally dominant rigs). Shape (M,).
     Lines or channels without energy get the global gain. Gains are not clipped here.
+
+    ``complex_gain`` (modes ``global`` and ``band``): the gain is the complex minimiser of eq 20
+    (the paper takes alpha in C), alpha = played <DY, E> / <DY, DY> over the band's positive
+    FFT lines with the complex inner product: it scales and rotates the step's phase per band,
+    exact for a linear rig whose model is wrong by a gain and a phase per band.
     """
+    if complex_gain:
+        return _complex_gains(error, increment, played_gain, weights, mode=mode, band_index=band_index)
     w = np.asarray(weights, dtype=np.float64)
     played = np.asarray(played_gain, dtype=np.float64).reshape(-1)
     glob = optimal_gain(error, increment, float(played[0]), w)
@@ -207,48 +214,94 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     if mode == "band":
         if band_index is None:
             raise ValueError("band mode needs band_index")
-        num_l, den_l = _line_products(increment, error, w)
+        used = np.flatnonzero(band_index >= 0)
+        lines = int(used[-1]) + 1 if used.size else 0
+        num_l, den_l, tot = _line_sums(increment, error, w, lines)
+        bi = band_index[:lines]
+        sel = bi >= 0
         nb = int(band_index.max()) + 1
-        sel = band_index >= 0
-        den = np.bincount(band_index[sel], weights=den_l[sel], minlength=nb)
-        num = np.bincount(band_index[sel], weights=num_l[sel], minlength=nb)
+        den = np.bincount(bi[sel], weights=den_l[sel], minlength=nb)
+        num = np.bincount(bi[sel], weights=num_l[sel].real, minlength=nb)
         p = np.broadcast_to(played, (nb,))
-        ok = den > 1e-6 * den_l.sum()
+        ok = den > 1e-6 * tot
         return np.where(ok, p * num / np.where(ok, den, 1.0), glob)
     raise ValueError(f"unknown gain mode {mode!r}; choose one of {', '.join(GAIN_MODES)}")
 
 
-def _line_products(increment: np.ndarray, error: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per FFT line: Re sum_c w_c^2 conj(dE_c) E_c and sum_c w_c^2 |dE_c|^2 (the band gains' sums).
+def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
+               lines: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Per FFT line l < ``lines``: sum_c w_c^2 conj(dE_c) E_c (complex) and sum_c w_c^2 |dE_c|^2,
+    and the latter summed over every line of the record (the bands' energy reference).
 
-    One channel at a time (no record-sized spectra).
+    One channel at a time on the first ``lines`` lines (default all); the sum over all lines
+    comes from the samples by Parseval (one-sided: (n sum x^2 + |X_0|^2 + |X_n/2|^2) / 2).
     """
-    lines = increment.shape[0] // 2 + 1
-    num, den = np.zeros(lines), np.zeros(lines)
+    n = increment.shape[0]
+    total_lines = n // 2 + 1
+    lines = total_lines if lines is None else int(lines)
+    num = np.zeros(lines, dtype=np.complex128)
+    den = np.zeros(lines)
+    total = 0.0
+    alt = np.where(np.arange(n) % 2 == 0, 1.0, -1.0) if n % 2 == 0 else None
     for c in range(increment.shape[1]):
-        de = np.fft.rfft(increment[:, c])
-        ee = np.fft.rfft(error[:, c])
+        x = increment[:, c]
+        de = np.fft.rfft(x)[:lines] if lines < total_lines else np.fft.rfft(x)
+        ee = np.fft.rfft(error[:, c])[:lines]
         w2 = float(weights[c]) ** 2
-        num += w2 * (de.real * ee.real + de.imag * ee.imag)
+        num += w2 * (de.conj() * ee)
         den += w2 * (de.real ** 2 + de.imag ** 2)
-    return num, den
+        nyq = float(x @ alt) ** 2 if alt is not None else 0.0
+        total += w2 * 0.5 * (n * float(x @ x) + float(np.sum(x)) ** 2 + nyq)
+    return num, den, total
+
+
+def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
+                   mode: str, band_index: np.ndarray | None) -> np.ndarray:
+    """Complex gains per band (one band for ``global``): the complex line search of eq 20-21.
+
+    Per-line sums on the bands' lines only (:func:`_line_sums`), gathered by ``bincount``.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    total_lines = increment.shape[0] // 2 + 1
+    if mode == "global":
+        band_index = np.zeros(total_lines, dtype=np.int64)
+    elif mode != "band" or band_index is None:
+        raise ValueError("complex gains need mode 'global' or 'band' (with band_index)")
+    used = np.flatnonzero(band_index >= 0)
+    lines = int(used[-1]) + 1 if used.size else 0
+    num_l, den_l, tot = _line_sums(increment, error, w, lines)
+    bi = band_index[:lines]
+    sel = bi >= 0
+    nb = int(band_index.max()) + 1
+    played = np.broadcast_to(np.asarray(played_gain).reshape(-1), (nb,))
+    glob_den = float(den_l[sel].sum())
+    glob = complex(num_l[sel].sum()) / glob_den if glob_den > 0 else 0.0
+    den = np.bincount(bi[sel], weights=den_l[sel], minlength=nb)
+    num = (np.bincount(bi[sel], weights=num_l[sel].real, minlength=nb)
+           + 1j * np.bincount(bi[sel], weights=num_l[sel].imag, minlength=nb))
+    ok = den > 1e-6 * tot
+    return played * np.where(ok, num / np.where(ok, den, 1.0), glob)
 
 
 def apply_gains(direction: np.ndarray, gains: np.ndarray, *, mode: str,
                 band_index: np.ndarray | None = None) -> np.ndarray:
-    """The drive step alpha * d for the gains of :func:`gains_from_pair` (eq 14 with alpha per mode)."""
-    if mode == "global":
-        return float(gains[0]) * direction
-    if mode == "channel":
+    """The drive step alpha * d for the gains of :func:`gains_from_pair` (eq 14 with alpha per mode).
+
+    Complex gains multiply the step's positive FFT lines (a gain and a phase per band).
+    """
+    if mode in ("global", "channel") and not np.iscomplexobj(gains):
+        if mode == "global":
+            return float(gains[0]) * direction
         return direction * gains[None, :direction.shape[1]]
-    if mode == "band":
-        if band_index is None:
-            raise ValueError("band mode needs band_index")
-        scale = np.where(band_index >= 0, gains[np.clip(band_index, 0, None)], 0.0)
-        lines = int(np.flatnonzero(scale)[-1]) + 1 if np.any(scale) else 0
-        spec = inband_spectrum(direction, lines)
-        spec *= scale[:lines, None]
-        return record_from_lines(spec, direction.shape[0])
+    if mode in ("global", "band"):
+        lines = direction.shape[0] // 2 + 1
+        if mode == "global":
+            scale = np.full(lines, complex(gains[0]))
+        else:
+            if band_index is None:
+                raise ValueError("band mode needs band_index")
+            scale = np.where(band_index >= 0, gains[np.clip(band_index, 0, None)], 0.0)
+        return filter_by_lines(direction, scale)
     raise ValueError(f"unknown gain mode {mode!r}")
 
 

@@ -35,3 +35,19 @@ def record_from_lines(spectrum: np.ndarray, num_samples: int) -> np.ndarray:
         col[:lines] = spectrum[:, c]
         out[:, c] = np.fft.irfft(col, n=num_samples)
     return out
+
+
+def filter_by_lines(x: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """``irfft(rfft(x, axis=0) * scale[:, None])``: a record filtered by a per-line factor (one per FFT line).
+
+    Only the lines up to the last non-zero factor are transformed back; one channel at a time.
+    """
+    nz = np.flatnonzero(scale)
+    lines = int(nz[-1]) + 1 if nz.size else 0
+    out = np.empty(x.shape)
+    total = x.shape[0] // 2 + 1
+    col = np.zeros(total, dtype=np.complex128)
+    for c in range(x.shape[1]):
+        col[:lines] = np.fft.rfft(x[:, c])[:lines] * scale[:lines]
+        out[:, c] = np.fft.irfft(col, n=x.shape[0])
+    return out

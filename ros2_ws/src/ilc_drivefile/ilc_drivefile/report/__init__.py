@@ -22,7 +22,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from ..core.atomic import atomic_write_bytes, atomic_write_text
-from ..core.damage import damage_ratio, pseudo_damage
+from ..core.damage import pseudo_damage
 from . import figures as fig
 from .markdown import FIGURES, report_markdown
 
@@ -47,17 +47,24 @@ def final_response(result) -> tuple[Optional[int], Optional[np.ndarray], Optiona
 
 
 def _damage(r: np.ndarray, y: np.ndarray, names, slope_m: float, k: int) -> tuple[dict[str, Any], np.ndarray]:
-    ratio = damage_ratio(y, r, slope_m)
+    """Pseudo-damage of target and response per channel (each counted once) and their ratio."""
+    dt = np.array([pseudo_damage(r[:, c], slope_m) for c in range(r.shape[1])])
+    dy = np.array([pseudo_damage(y[:, c], slope_m) for c in range(y.shape[1])])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dt > 0, dy / np.where(dt > 0, dt, 1.0), np.nan)
     return {"slope_m": float(slope_m), "iteration": k, "channels": {
-        fig.name(names, c): {"target": _num(pseudo_damage(r[:, c], slope_m)),
-                             "response": _num(pseudo_damage(y[:, c], slope_m)), "ratio": _num(ratio[c])}
+        fig.name(names, c): {"target": _num(dt[c]), "response": _num(dy[c]), "ratio": _num(ratio[c])}
         for c in range(r.shape[1])}}, ratio
 
 
 def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channel_names: Sequence[str],
                  units: Sequence[str], drive_channels: Sequence[str], drive_units: Sequence[str],
-                 slope_m: float = 5.0) -> dict[str, Any]:
-    """Draw the figures and write report.md into ``run_dir``; returns ``{"report": {...}}``."""
+                 slope_m: float = 5.0, keep: Sequence[str] = ()) -> dict[str, Any]:
+    """Draw the figures and write report.md into ``run_dir``; returns ``{"report": {...}}``.
+
+    ``keep``: figure keys (e.g. the FRF's, which do not change during a campaign) whose PNG
+    already in ``run_dir`` is kept instead of drawn again.
+    """
     run_dir = Path(run_dir)
     fs, names, units = float(sample_rate), list(channel_names), list(units)
     target = np.asarray(target, dtype=np.float64)
@@ -71,6 +78,9 @@ def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channe
     est, band = result.estimate, tuple(result.config.band)
     if est is not None:
         for key, phase in (("frf_magnitude", False), ("frf_phase", True)):
+            if key in keep and (run_dir / f"{key}.png").is_file():
+                figures[key] = f"{key}.png"
+                continue
             save(key, fig.frf(est, band, names, units, list(drive_channels), list(drive_units), phase=phase))
     else:
         notes.append("no FRF: the identification did not complete")
@@ -87,9 +97,15 @@ def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channe
         n = min(y.shape[0], target.shape[0])
         r, y = target[:n], y[:n]
         t = np.arange(n) / fs
-        save("target_vs_response", fig.target_vs_response(t, r, y, names, units, k))
-        save("error", fig.error(t, r - y, names, units, errs))
-        save("psd", fig.psd(r, y, fs, names, units))
+        shown = fig.shown_channels(errs)
+        if len(shown) < r.shape[1]:
+            notes.append(f"the time histories and PSDs show the {len(shown)} of {r.shape[1]} channels with "
+                         "the largest error")
+        rs, ys = r[:, shown], y[:, shown]
+        ns, us, es = [fig.name(names, c) for c in shown], [fig.unit(units, c) for c in shown], [errs[c] for c in shown]
+        save("target_vs_response", fig.target_vs_response(t, rs, ys, ns, us, k))
+        save("error", fig.error(t, rs - ys, ns, us, es))
+        save("psd", fig.psd(rs, ys, fs, ns, us))
         damage, ratio = _damage(r, y, names, slope_m, k)
         save("damage", fig.damage(ratio, names, slope_m, k))
     final = None

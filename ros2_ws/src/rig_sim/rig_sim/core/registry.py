@@ -1,7 +1,9 @@
 """The one registry of rig models: a name (the node's ``rig`` parameter) -> a model.
 
-``suspension`` (the physically based default, alias ``mcpherson``), ``linear`` (a benign
-linear 3x3 plant) and ``published`` (the paper's eqs 30-38, stabilised).
+``suspension`` (the physically based default, alias ``mcpherson`` and ``corner``), ``linear``
+(a benign linear 3x3 plant), ``published`` (the paper's eqs 30-38, stabilised), and the zoo of
+rigs nobody tuned the method for (:mod:`.zoo`: ``bump-stop``, ``valve-flow``, ``noisy``,
+``strut-friction``, ``resonance``, ``reference``).
 """
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ from typing import Any, Callable
 from .base import RigModel
 from .published import benign_linear_rig, published_rig
 from .suspension import SuspensionRig
+from .zoo import ZOO
 
 __all__ = ["RIG_NAMES", "DEFAULT_RIG", "RIG_ALIASES", "make_rig", "canonical_rig_name"]
 
@@ -18,13 +21,14 @@ _FACTORIES: dict[str, Callable[..., RigModel]] = {
     "linear": benign_linear_rig,
     "published": published_rig,
 }
+_FACTORIES.update({n: f for n, f in ZOO.items() if f is not None and n not in ("corner", "linear")})
 
 #: the rig names, the default first
 RIG_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 #: the default rig
 DEFAULT_RIG: str = RIG_NAMES[0]
 #: other accepted spellings -> the rig's name
-RIG_ALIASES: dict[str, str] = {"mcpherson": "suspension", "default": DEFAULT_RIG}
+RIG_ALIASES: dict[str, str] = {"mcpherson": "suspension", "corner": "suspension", "default": DEFAULT_RIG}
 
 
 def canonical_rig_name(name: str) -> str:

@@ -15,6 +15,9 @@ from ..impedance import Impedance, record_impedance
 from ..signals import white_pink_noise
 from .config import CampaignConfig, CampaignError
 
+#: precision of the campaign's impedance lines (see :func:`campaign_impedance`)
+IMPEDANCE_DTYPE: type = np.complex128
+
 
 def drive_channel_count(rig: Any, default: int) -> int:
     """The rig's number of drive channels (``drive_channels`` or ``drive_limits``), else ``default``."""
@@ -104,4 +107,4 @@ def campaign_impedance(estimate: FrfEstimate, config: CampaignConfig, sample_rat
                        num_samples: int) -> Impedance:
     """The impedance of ``estimate`` on the campaign's records (eq 2), as the runner builds it."""
     return record_impedance(estimate, band=config.band, sample_rate=sample_rate, num_samples=num_samples,
-                            rcond=config.rcond)
+                            rcond=config.rcond, dtype=IMPEDANCE_DTYPE)

@@ -90,9 +90,9 @@ class LimitGuard:
         self._frf: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None   # FRF freqs, lines, record freqs
 
     @property
-    def has_model(self) -> bool:
-        """Whether an FRF estimate is set for the response prediction."""
-        return self._frf is not None
+    def needs_estimate(self) -> bool:
+        """Response limits are known but the FRF to predict the response is not yet."""
+        return self.response_limits is not None and self._frf is None
 
     def use_estimate(self, estimate: FrfEstimate, sample_rate: float, num_samples: int,
                      band: tuple[float, float]) -> None:

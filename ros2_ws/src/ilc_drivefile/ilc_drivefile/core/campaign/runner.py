@@ -23,6 +23,8 @@ from .limits import LimitGuard, LimitScale
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
 from .results import CampaignResult, Failure, IterationRecord, Observer, Observers, Playout
+from .secant import SecantStrategy
+from .signoff import SignOffError, evaluate
 from .state import CampaignState
 from .strategy import ClassicalStrategy, PlayoutRequest, UpdateStrategy
 
@@ -35,6 +37,8 @@ def make_strategy(config: CampaignConfig, ctx: CampaignContext) -> UpdateStrateg
     """The update strategy of ``config.method``."""
     if config.method == "classical":
         return ClassicalStrategy(config.gain)
+    if config.qnilc.secant_memory > 0:
+        return SecantStrategy(config.qnilc, ctx)
     return QnilcStrategy(config.qnilc, ctx)
 
 
@@ -53,6 +57,10 @@ class CampaignRunner:
         self.cfg = config
         self.rig = rig
         self.ctx = make_context(target, config, rig.sample_rate)
+        try:
+            config.signoff.tolerances(config.tolerance_pct, self.ctx.target.shape[1])
+        except SignOffError as exc:
+            raise CampaignError(str(exc)) from None
         self.obs: Observer = Observer()
         self.port = RigPort(rig, self.obs)
         self.keep_histories = keep_histories
@@ -82,7 +90,7 @@ class CampaignRunner:
         for h in st.history:
             self.result.iterations.append(IterationRecord(
                 iteration=int(h["k"]), rms_error_pct=np.asarray(h["rms_error_pct"], dtype=np.float64),
-                gain=float(h["gain"]), accepted=True, playouts=dict(h["playouts"])))
+                gain=float(h["gain"]), accepted=True, playouts=dict(h["playouts"]), signoff=h.get("signoff")))
         if self.result.iterations and st.drive is not None and st.response is not None:
             self.result.iterations[-1].drive = st.drive
             self.result.iterations[-1].response = st.response[self.ctx.section]
@@ -139,7 +147,7 @@ class CampaignRunner:
         """The request kept inside the rig's limits (None: the step would have to vanish)."""
         st = self.state
         now = st.drive if st.drive is not None else np.zeros_like(request.drive)
-        if st.estimate is not None and self.guard.response_limits is not None and not self.guard.has_model:
+        if st.estimate is not None and self.guard.needs_estimate:
             self.guard.use_estimate(st.estimate, self.ctx.sample_rate, self.ctx.num_samples, self.cfg.band)
         lim = self.guard.check(now, request.drive, st.response)
         if not lim.limited:
@@ -179,12 +187,13 @@ class CampaignRunner:
         st, ctx = self.state, self.ctx
         assert st.drive is not None and st.response is not None
         err = ctx.rms_error_pct(st.response)
-        converged = bool(np.all(err < self.cfg.tolerance_pct))
+        signoff = evaluate(self.cfg.signoff, self.cfg.tolerance_pct, ctx.target, st.response[ctx.section], err)
+        converged = signoff["held"]
         st.converged = converged
         st.history.append({"k": int(k), "rms_error_pct": [float(v) for v in err], "gain": float(gain),
-                           "playouts": dict(st.playouts)})
+                           "playouts": dict(st.playouts), "signoff": signoff})
         rec = IterationRecord(iteration=k, rms_error_pct=err, gain=float(gain), accepted=True, playouts=dict(st.playouts),
-                              drive=st.drive, response=st.response[ctx.section])
+                              drive=st.drive, response=st.response[ctx.section], signoff=signoff)
         if self.result.iterations and not self.keep_histories:
             prev = self.result.iterations[-1]
             prev.drive = prev.response = None   # memory stays flat over iterations
@@ -294,7 +303,7 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
     target : ndarray
         The target section, samples x response channels.
     config : CampaignConfig
-        Default ``CampaignConfig()`` (QNILC ``fast``, as ``iterate``).
+        Default ``CampaignConfig()`` (QNILC ``complex-band``, as ``iterate``).
     observer : Observer
         Hooks called as the campaign goes (playouts, identification, iterations, checkpoints).
     estimate : FrfEstimate
