@@ -4,7 +4,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import get_window
 
 
 @dataclass(frozen=True)
@@ -21,6 +20,15 @@ class FrfEstimate:
 
 #: spectra of the segments held at once by :func:`h1_frf`, bytes (the sums are streamed over blocks)
 SEGMENT_BLOCK_BYTES = 1 << 25
+
+
+def _window(name: str, nfft: int) -> np.ndarray:
+    """The periodic (FFT) window ``name`` of ``nfft`` samples: Hann here, others by scipy.signal
+    (imported only then: it costs 75 MB of memory)."""
+    if name in ("hann", "hanning"):
+        return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(nfft) / nfft)
+    from scipy.signal import get_window
+    return get_window(name, nfft)
 
 
 def _segments(x: np.ndarray, starts: np.ndarray, nfft: int, window: np.ndarray) -> np.ndarray:
@@ -49,7 +57,7 @@ def h1_frf(drive: np.ndarray, response: np.ndarray, sample_rate: float, *,
     if drive.shape[0] < nfft:
         raise ValueError(f"identification record of {drive.shape[0]} samples is shorter than nfft={nfft}")
     step = max(1, int(round(nfft * (1.0 - overlap))))
-    win = get_window(window, nfft)
+    win = _window(window, nfft)
     n, m = drive.shape[1], response.shape[1]
     nf = nfft // 2 + 1
     starts = np.arange(0, drive.shape[0] - nfft + 1, step)

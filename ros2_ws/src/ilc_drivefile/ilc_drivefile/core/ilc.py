@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
-from .spectra import filter_by_lines, inband_spectrum, record_from_lines
+from .spectra import GROUP, MEMO, filter_by_lines, inband_spectrum, record_from_lines
 
 if TYPE_CHECKING:
     from .impedance import Impedance
@@ -131,7 +131,7 @@ def active_lines(lines: np.ndarray, block: int = LINE_BLOCK) -> np.ndarray:
 
 def broyden_lines(lines: np.ndarray, s: np.ndarray, dy: np.ndarray, *, min_relative_energy: float = 1e-4,
                   min_cosine: float = 1e-3, max_relative_correction: float = np.inf,
-                  block: int = LINE_BLOCK) -> np.ndarray:
+                  block: int = LINE_BLOCK, active: Optional[np.ndarray] = None) -> np.ndarray:
     """Eq 19 in place on per-line matrices ``lines`` (L, N, M), given the spectra s (L, N), dy (L, M).
 
     Lines are skipped (left unchanged) where they carry little energy (|s|^2 below
@@ -142,14 +142,15 @@ def broyden_lines(lines: np.ndarray, s: np.ndarray, dy: np.ndarray, *, min_relat
     nonlinear product from other lines than a model error). The denominator is s^H Z dy:
     the printed <Z dy, s> is its complex conjugate, and only s^H Z dy makes the secant
     condition Z_{k+1} dy = s hold. Works in blocks of lines, in place and at the precision
-    of ``lines`` (no copy of Z); skipped lines get a zero correction. Returns the mask of
-    updated lines.
+    of ``lines`` (no copy of Z); skipped lines get a zero correction. ``active``: the lines
+    where Z is not zero, if known (:func:`active_lines` otherwise: one pass over Z). Returns
+    the mask of updated lines.
     """
     n_lines = lines.shape[0]
     s = s.astype(lines.dtype, copy=False)
     dy = dy.astype(lines.dtype, copy=False)
     s_norm2 = np.sum(s.real.astype(np.float64) ** 2 + s.imag.astype(np.float64) ** 2, axis=1)
-    active = active_lines(lines, block)
+    active = active_lines(lines, block) if active is None else active
     floor = min_relative_energy * (s_norm2[active].max() if active.any() else 0.0)
     mask = np.zeros(n_lines, dtype=bool)
     for a in range(0, n_lines, block):
@@ -233,26 +234,26 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
     """Per FFT line l < ``lines``: sum_c w_c^2 conj(dE_c) E_c (complex) and sum_c w_c^2 |dE_c|^2,
     and the latter summed over every line of the record (the bands' energy reference).
 
-    One channel at a time on the first ``lines`` lines (default all); the sum over all lines
-    comes from the samples by Parseval (one-sided: (n sum x^2 + |X_0|^2 + |X_n/2|^2) / 2).
+    Spectra on the first ``lines`` lines only (default all; :func:`.spectra.inband_spectrum`);
+    the sum over all lines comes from the samples by Parseval (one-sided: (n sum x^2 + |X_0|^2
+    + |X_n/2|^2) / 2 per channel).
     """
     n = increment.shape[0]
-    total_lines = n // 2 + 1
-    lines = total_lines if lines is None else int(lines)
+    lines = n // 2 + 1 if lines is None else int(lines)
+    w2 = np.asarray(weights, dtype=np.float64) ** 2
+    de = inband_spectrum(increment, lines, memo=MEMO)        # Broyden's dy next (eq 19)
+    known = MEMO.get(error, lines)                           # the target's, when it is the error
     num = np.zeros(lines, dtype=np.complex128)
     den = np.zeros(lines)
-    total = 0.0
-    alt = np.where(np.arange(n) % 2 == 0, 1.0, -1.0) if n % 2 == 0 else None
-    for c in range(increment.shape[1]):
-        x = increment[:, c]
-        de = np.fft.rfft(x)[:lines] if lines < total_lines else np.fft.rfft(x)
-        ee = np.fft.rfft(error[:, c])[:lines]
-        w2 = float(weights[c]) ** 2
-        num += w2 * (de.conj() * ee)
-        den += w2 * (de.real ** 2 + de.imag ** 2)
-        nyq = float(x @ alt) ** 2 if alt is not None else 0.0
-        total += w2 * 0.5 * (n * float(x @ x) + float(np.sum(x)) ** 2 + nyq)
-    return num, den, total
+    for c in range(0, error.shape[1], GROUP):
+        g = slice(c, c + GROUP)
+        ee = known[:lines, g] if known is not None else np.fft.rfft(error[:, g], axis=0)[:lines]
+        d = de[:, g]
+        num += (d.conj() * ee) @ w2[g]
+        den += (d.real ** 2 + d.imag ** 2) @ w2[g]
+    nyq = (increment[0::2].sum(axis=0) - increment[1::2].sum(axis=0)) ** 2 if n % 2 == 0 else 0.0
+    per_channel = 0.5 * (n * np.einsum("ij,ij->j", increment, increment) + increment.sum(axis=0) ** 2 + nyq)
+    return num, den, float(per_channel @ w2)
 
 
 def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,

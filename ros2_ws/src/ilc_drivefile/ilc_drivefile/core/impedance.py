@@ -8,11 +8,13 @@ to N drive channels on the record lines ``numpy.fft.rfftfreq(num_samples, 1/fs)[
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from .frf import FrfEstimate, impedance, interpolate_lines
-from .ilc import apply_lines, broyden_lines
-from .spectra import inband_spectrum
+from .ilc import active_lines, apply_lines, broyden_lines
+from .spectra import MEMO, inband_spectrum
 
 
 class Impedance:
@@ -25,8 +27,26 @@ class Impedance:
         total = int(num_samples) // 2 + 1
         if lines.shape[0] > total:
             raise ValueError(f"{lines.shape[0]} lines for a record of {num_samples} samples ({total} lines)")
-        self.lines = lines
         self.num_samples = int(num_samples)
+        self.lines = lines
+
+    @property
+    def lines(self) -> np.ndarray:
+        """Z on the stored lines, (L, N, M)."""
+        return self._lines
+
+    @lines.setter
+    def lines(self, value: np.ndarray) -> None:
+        self._lines = value
+        self._active: Optional[np.ndarray] = None
+
+    @property
+    def active(self) -> np.ndarray:
+        """The lines where Z is not zero (computed once per ``lines``: eq 19 never updates a zero
+        line, and turns a non-zero one to zero only by an exact cancellation)."""
+        if self._active is None:
+            self._active = active_lines(self._lines)
+        return self._active
 
     @property
     def num_drives(self) -> int:
@@ -55,9 +75,9 @@ class Impedance:
         """
         n, dt = self.lines.shape[0], self.lines.dtype.type
         s = inband_spectrum(drive_step, n, dt)
-        dy = inband_spectrum(response_step, n, dt)
+        dy = inband_spectrum(response_step, n, dt, memo=MEMO, consume=True)   # the gains of this step took it
         return broyden_lines(self.lines, s, dy, min_relative_energy=min_relative_energy, min_cosine=min_cosine,
-                             max_relative_correction=max_relative_correction)
+                             max_relative_correction=max_relative_correction, active=self.active)
 
     def copy(self) -> "Impedance":
         return Impedance(self.lines.copy(), self.num_samples)
