@@ -7,11 +7,13 @@ inner product (eq 39 is relative per channel).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
 from ..signals import cosine_taper, relative_rms_error_pct, sum_squared_difference
+from ..spectra import MEMO, MEMO_MIN_SIZE, inband_spectrum
 from .config import CampaignConfig, CampaignError
 
 
@@ -30,6 +32,7 @@ class CampaignContext:
     lead: int                 # lead-in (= lead-out) samples
     taper: np.ndarray         # per sample: 0 -> 1 over the lead-in, 1, 1 -> 0 over the lead-out
     weights: np.ndarray       # 1 / target RMS per channel
+    _held: dict = field(default_factory=dict, compare=False, repr=False)   # the target's spectrum while held
 
     @property
     def section(self) -> slice:
@@ -45,7 +48,21 @@ class CampaignContext:
         """The target with lead-in and lead-out of zeros (the played length); a new array on every call."""
         out = np.zeros((self.num_samples, self.target.shape[1]))
         out[self.section] = self.target
+        spectrum: Optional[np.ndarray] = self._held.get("spectrum")
+        if spectrum is not None:
+            MEMO.put(out, spectrum)          # its transforms cost a look-up (see hold_target_spectrum)
         return out
+
+    def hold_target_spectrum(self, lines: int) -> None:
+        """Keep the played-length target's spectrum on its first ``lines`` lines, so every
+        :attr:`target_ext` made meanwhile is transformed by a look-up (u0 = level Z r and the
+        first QNILC step use it three times); :meth:`release_target_spectrum` drops it."""
+        self._held.pop("spectrum", None)
+        if self.num_samples * self.target.shape[1] >= MEMO_MIN_SIZE:     # small records: not worth it
+            self._held["spectrum"] = inband_spectrum(self.target_ext, lines)
+
+    def release_target_spectrum(self) -> None:
+        self._held.pop("spectrum", None)
 
     def error(self, response: np.ndarray) -> np.ndarray:
         """e = r - y on the whole played record."""

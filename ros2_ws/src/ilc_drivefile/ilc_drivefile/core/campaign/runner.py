@@ -219,6 +219,15 @@ class CampaignRunner:
         assert st.estimate is not None
         if st.impedance is None:
             st.impedance = campaign_impedance(st.estimate, self.cfg, ctx.sample_rate, ctx.num_samples)
+        ctx.hold_target_spectrum(st.impedance.lines.shape[0])   # for u0 and the strategy's start
+        try:
+            self._initial_playout()
+        finally:
+            ctx.release_target_spectrum()
+
+    def _initial_playout(self) -> None:
+        st, ctx = self.state, self.ctx
+        assert st.impedance is not None
         if self.initial_drive is not None:
             u0 = self.initial_drive
         else:
