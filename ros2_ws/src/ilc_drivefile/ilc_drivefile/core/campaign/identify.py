@@ -15,8 +15,8 @@ from ..impedance import Impedance, record_impedance
 from ..signals import white_pink_noise
 from .config import CampaignConfig, CampaignError
 
-#: precision of the campaign's impedance lines (see :func:`campaign_impedance`)
-IMPEDANCE_DTYPE: type = np.complex128
+#: precision of the campaign's impedance lines (see :func:`campaign_impedance`): complex64
+IMPEDANCE_DTYPE: type = np.complex64
 
 
 def drive_channel_count(rig: Any, default: int) -> int:
@@ -105,6 +105,14 @@ def identify(rig: Any, config: Optional[CampaignConfig] = None, *,
 
 def campaign_impedance(estimate: FrfEstimate, config: CampaignConfig, sample_rate: float,
                        num_samples: int) -> Impedance:
-    """The impedance of ``estimate`` on the campaign's records (eq 2), as the runner builds it."""
+    """The impedance of ``estimate`` on the campaign's records (eq 2), as the runner builds it.
+
+    Stored as :data:`IMPEDANCE_DTYPE`, complex64: half the memory of complex128 (0.39 instead of
+    0.78 GiB for 24 channels x 30 min at 512 Hz), and a relative precision of 6e-8 where the
+    identified model is right to about 1e-2. Measured (scripts/benchmark_convergence, default
+    rig and ``--zoo``): every method on every rig takes the same iterations and playouts as with
+    complex128 (152 of 152), final errors equal to 0.001 % except the paper preset's (0.11 %).
+    The SVD, the spectra and the records stay float64/complex128.
+    """
     return record_impedance(estimate, band=config.band, sample_rate=sample_rate, num_samples=num_samples,
                             rcond=config.rcond, dtype=IMPEDANCE_DTYPE)
