@@ -9,6 +9,7 @@ find_package(builtin_interfaces REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Channel.msg"
   "msg/TimeHistory.msg"
+  "msg/TimeHistoryChunk.msg"
   "msg/PlayoutResult.msg"
   "msg/ForceBlock.msg"
   "msg/RigStatus.msg"

@@ -1,8 +1,10 @@
 """A rig reached over ROS 2: the core's ``play(drive) -> response`` done with rig_msgs messages.
 
 The ILC side finds the rig (its ``rig/status``, in any namespace), publishes ``rig/drive``
-(rig_msgs/TimeHistory addressed to the rig by ``rig_name``) and waits for the
-``rig/playout_result`` carrying the same id, while it watches the status heartbeat: a rig
+(rig_msgs/TimeHistory addressed to the rig by ``rig_name``; a drive above
+rig_contract.chunks.CHUNK_BYTES in pieces on ``rig/drive_chunks`` when the rig subscribes to
+them) and waits for the ``rig/playout_result`` carrying the same id (its response reassembled
+from ``rig/response_chunks`` when it comes in pieces), while it watches the status heartbeat: a rig
 silent for three status periods is dead. On a stop request the playout in flight is
 aborted with the rig's ``rig/abort`` service. Any rig bridge that honours these topics
 (rig_contract.qos) can be iterated on.
@@ -17,10 +19,12 @@ from typing import Callable, Optional
 
 import numpy as np
 from rclpy.node import Node
+from rig_contract.chunks import Assembled, ChunkError, PieceBox, chunk_messages, needs_chunks, publish_chunks
 from rig_contract.codes import RESULT_CODES
 from rig_contract.convert import channel_names, time_history_array, time_history_msg
-from rig_contract.qos import ABORT_SERVICE, DRIVE_TOPIC, LATCHED, RELIABLE, RESULT_TOPIC, RESULTS, STATUS_TOPIC
-from rig_msgs.msg import PlayoutResult, RigStatus, TimeHistory
+from rig_contract.qos import (ABORT_SERVICE, CHUNKS, DRIVE_CHUNKS_TOPIC, DRIVE_TOPIC, LATCHED, RELIABLE,
+                              RESPONSE_CHUNKS_TOPIC, RESULT_TOPIC, RESULTS, STATUS_TOPIC)
+from rig_msgs.msg import PlayoutResult, RigStatus, TimeHistory, TimeHistoryChunk
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
@@ -28,6 +32,8 @@ from std_srvs.srv import Trigger
 DISCOVERY_GRACE_S = 1.0
 #: heartbeat periods of silence after which the rig is dead
 SILENT_PERIODS = 3.0
+#: a response in pieces none of which arrived for this long is incomplete (the drive is retried), s
+PIECE_IDLE_S = 30.0
 
 
 class RigError(RuntimeError):
@@ -141,7 +147,9 @@ class RosRig:
         self._count = 0
         self.last_drive_id = ""           # id of the last drive the rig played to completion
         self.pub_drive = None
+        self.pub_drive_chunks = None
         self.connected_namespace: Optional[str] = None
+        self._pieces = PieceBox(prefix=self.campaign_tag + "-")
 
     # -- topics of the chosen rig ------------------------------------------------------------
     def topic(self, relative: str) -> str:
@@ -155,6 +163,9 @@ class RosRig:
         self.connected_namespace = namespace
         n = self.node
         self.pub_drive = n.create_publisher(TimeHistory, self.topic(DRIVE_TOPIC), RELIABLE)
+        self.pub_drive_chunks = n.create_publisher(TimeHistoryChunk, self.topic(DRIVE_CHUNKS_TOPIC), CHUNKS)
+        self.sub_chunks = n.create_subscription(TimeHistoryChunk, self.topic(RESPONSE_CHUNKS_TOPIC),
+                                                self._pieces.add, CHUNKS)
         self.sub_result = n.create_subscription(PlayoutResult, self.topic(RESULT_TOPIC), self._on_result, RESULTS)
         self.sub_status = n.create_subscription(RigStatus, self.topic(STATUS_TOPIC), self._on_status, LATCHED)
         self.abort_client = n.create_client(Trigger, self.topic(ABORT_SERVICE))
@@ -275,39 +286,80 @@ class RosRig:
         return self._require_info().name
 
     def play(self, drive: np.ndarray, purpose: str = "", iteration: int = -1) -> np.ndarray:
-        """Publish ``drive`` to the rig and return its response; RigError if it did not play it."""
+        """Publish ``drive`` to the rig and return its response; RigError if it did not play it.
+
+        A drive above :data:`rig_contract.chunks.CHUNK_BYTES` goes in pieces when the rig
+        subscribes to them, and a response that comes in pieces is reassembled; a missing
+        answer or missing pieces are retried with the same drive id (the rig answers a
+        retried id from its cache, it does not play it twice).
+        """
         info = self._require_info()
         self._count += 1
         drive_id = f"{self.campaign_tag}-{self._count:04d}-{purpose or 'drive'}"
         header = Header(stamp=self.node.get_clock().now().to_msg(), frame_id=info.name)
-        msg = time_history_msg(drive, sample_rate=info.sample_rate, names=info.drive_channels,
-                               units=info.drive_units, kind="drive", purpose=purpose, iteration=iteration,
-                               record_id=drive_id, rig_name=info.name, header=header)
+        fields = dict(sample_rate=info.sample_rate, names=info.drive_channels, units=info.drive_units, kind="drive",
+                      purpose=purpose, iteration=iteration, record_id=drive_id, rig_name=info.name, header=header)
+        assert self.pub_drive is not None and self.pub_drive_chunks is not None
+        chunked = needs_chunks(drive) and self.pub_drive_chunks.get_subscription_count() > 0
+        msg = time_history_msg(drive[:0] if chunked else drive, **fields)   # as published (no samples: in pieces)
         # generous timeout: the playout's own duration (real-time rigs) plus the configured margin
         timeout = self.response_timeout_s + drive.shape[0] / info.sample_rate
-        result = None
         for attempt in range(self.retries + 1):
             self._check_alive(info, drive_id)
+            self._send(drive, msg, fields, chunked)
+            result = self._wait_result(drive_id, timeout, info)
+            why = f"no response to drive {drive_id} within {timeout:.0f} s"
+            if result is not None:
+                t2 = time.monotonic()
+                pieces = self._wait_pieces(drive_id) if expects_pieces(result) else None
+                if pieces is not None or not expects_pieces(result):
+                    return self._answered(msg, result, pieces, drive_id, info, t2)
+                if self.stop():
+                    raise RigAborted(f"stopped while the response of drive {drive_id} arrived in pieces")
+                why = (f"response of drive {drive_id}: {self._pieces.describe_missing(drive_id)} "
+                       f"after {PIECE_IDLE_S:g} s")
+            if attempt < self.retries:
+                self.node.get_logger().warning(f"{why}; retrying")
+        raise RigError(f"{why} ({self.retries + 1} attempts)")
+
+    def _send(self, drive: np.ndarray, msg: TimeHistory, fields: dict, chunked: bool) -> None:
+        t1 = time.monotonic()
+        if chunked:
+            assert self.pub_drive_chunks is not None
+            count, acked = publish_chunks(self.pub_drive_chunks, chunk_messages(drive, **fields))
+            how = f"{count} pieces" + ("" if acked else " (not all acknowledged in time)")
+        else:
             assert self.pub_drive is not None
             self.pub_drive.publish(msg)
-            result = self._wait_result(drive_id, timeout, info)
-            if result is not None:
-                break
-            if attempt < self.retries:
-                self.node.get_logger().warning(f"no response to drive {drive_id} within {timeout:.0f} s; retrying")
-        if result is None:
-            raise RigError(f"no response from the rig to drive {drive_id} within {timeout:.0f} s "
-                           f"({self.retries + 1} attempts)")
+            how = "one message"
+        self.node.get_logger().debug(f"rig client: drive {msg.id} sent: {drive.nbytes / 1e6:.1f} MB in {how}, "
+                                     f"{time.monotonic() - t1:.3f} s")
+
+    def _wait_pieces(self, drive_id: str) -> Optional[Assembled]:
+        try:
+            return self._pieces.wait(drive_id, PIECE_IDLE_S, self.stop)
+        except ChunkError as exc:
+            raise RigError(f"response of drive {drive_id}: {exc}") from None
+
+    def _answered(self, msg: TimeHistory, result: PlayoutResult, pieces: Optional[Assembled], drive_id: str,
+                  info: RigInfo, t2: float) -> np.ndarray:
+        """The response of a result (and its pieces), after the ``on_result`` hook saw both messages."""
         if self.on_result is not None:
-            self.on_result(msg, result)
-        return self._response(result, drive_id, info)
+            self.on_result(msg, result if pieces is None or result.result == RESULT_CODES["completed"]
+                           else with_response(result, pieces.data))
+        response = self._response(result, drive_id, info, pieces)
+        self.node.get_logger().debug(f"rig client: drive {drive_id} answered: {response.nbytes / 1e6:.1f} MB"
+                                     + (" in pieces" if pieces is not None else "")
+                                     + f", reassembled/converted in {time.monotonic() - t2:.3f} s")
+        return response
 
     def _check_alive(self, info: RigInfo, drive_id: str) -> None:
         if self.heartbeat.dead():
             raise RigError(f"rig {info.name!r} is silent: no status for {self.heartbeat.silent_for():.1f} s "
                            f"({SILENT_PERIODS:g} periods of {self.heartbeat.period:.3g} s) during drive {drive_id}")
 
-    def _response(self, result: PlayoutResult, drive_id: str, info: RigInfo) -> np.ndarray:
+    def _response(self, result: PlayoutResult, drive_id: str, info: RigInfo,
+                  pieces: Optional[Assembled] = None) -> np.ndarray:
         if result.result == RESULT_CODES["tripped"]:
             raise RigTripped(result.channel, result.reason)
         if result.result == RESULT_CODES["aborted"]:
@@ -316,10 +368,10 @@ class RosRig:
         if result.result != RESULT_CODES["completed"]:
             raise RigError(f"rig did not play drive {drive_id}: {result.reason}")
         self.last_drive_id = drive_id
-        names = channel_names(result.response)
+        names = pieces.names if pieces is not None else channel_names(result.response)
         if names != info.response_channels:
             raise RigError(f"response channels {names} differ from the rig status' {info.response_channels}")
-        return time_history_array(result.response)
+        return pieces.data if pieces is not None else time_history_array(result.response)
 
     def _wait_result(self, drive_id: str, timeout: float, info: RigInfo) -> Optional[PlayoutResult]:
         deadline = time.monotonic() + timeout
@@ -346,6 +398,23 @@ class RosRig:
         if drive_id in self._results:
             return self._results.pop(drive_id)
         raise RigAborted(f"stopped while the rig played drive {drive_id} (no answer to the abort within {wait_s:g} s)")
+
+
+def expects_pieces(result: PlayoutResult) -> bool:
+    """Whether a result's response follows in pieces: samples were played but its response
+    has channels without samples (rig_contract.chunks; one message holds every sample)."""
+    chans = result.response.channels
+    return int(result.samples_played) > 0 and bool(chans) and all(len(c.samples) == 0 for c in chans)
+
+
+def with_response(result: PlayoutResult, response: np.ndarray) -> PlayoutResult:
+    """``result`` with its response's samples (reassembled from pieces), for the record's hook."""
+    r = result.response
+    full = time_history_msg(response, sample_rate=r.sample_rate, names=channel_names(r),
+                            units=[str(c.unit) for c in r.channels], kind=int(r.kind), purpose=int(r.purpose),
+                            iteration=int(r.iteration), record_id=r.id, rig_name=r.rig_name, header=r.header)
+    return PlayoutResult(header=result.header, drive_id=result.drive_id, result=result.result, reason=result.reason,
+                         channel=result.channel, samples_played=result.samples_played, response=full)
 
 
 def _normalise(namespace: str) -> str:

@@ -3,7 +3,8 @@
 Names are relative, so a rig in a namespace (``rig_sim --ros-args -r __ns:=/rig_a``) moves
 them together. ``rig/drive`` is volatile on purpose: a rig (or bridge) that restarts must never
 replay a stale drive it finds latched; results and status are transient local so a late joiner
-sees the last ones.
+sees the last ones. Records too large for one message travel in pieces on the volatile chunk
+topics (:mod:`rig_contract.chunks`); a late joiner gets a result's pieces by retrying its drive.
 """
 from __future__ import annotations
 
@@ -18,12 +19,18 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 #: reliable, transient local, the last 4 playout results (a retried drive finds its answer)
 RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: reliable, volatile, keep last 32: the pieces of a large record (rig_contract.chunks), published
+#: in windows of 8 acknowledged pieces, so none leaves the history unacknowledged
+CHUNKS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=32, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
 #: reliable, volatile, a deeper queue for the streamed force blocks
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
 
 DRIVE_TOPIC = "rig/drive"
+DRIVE_CHUNKS_TOPIC = "rig/drive_chunks"
 RESULT_TOPIC = "rig/playout_result"
+RESPONSE_CHUNKS_TOPIC = "rig/response_chunks"
 STREAM_TOPIC = "rig/force_stream"
 STATUS_TOPIC = "rig/status"
 RESET_SERVICE = "rig/reset"
@@ -35,7 +42,9 @@ REPORT_TOPIC = "ilc/iteration_report"
 #: topic -> the QoS profile both sides use
 TOPIC_QOS: dict[str, QoSProfile] = {
     DRIVE_TOPIC: RELIABLE,
+    DRIVE_CHUNKS_TOPIC: CHUNKS,
     RESULT_TOPIC: RESULTS,
+    RESPONSE_CHUNKS_TOPIC: CHUNKS,
     STREAM_TOPIC: STREAM,
     STATUS_TOPIC: LATCHED,
     DIAGNOSTICS_TOPIC: RELIABLE,

@@ -4,7 +4,11 @@ Topics and services (names relative, so ``--ros-args -r __ns:=/rig_a`` moves the
 QoS from :mod:`rig_contract.qos`):
 
   rig/drive          (sub) rig_msgs/TimeHistory   drives to play (addressed by rig_name)
+  rig/drive_chunks   (sub) rig_msgs/TimeHistoryChunk  a large drive in pieces (rig_contract.chunks)
   rig/playout_result (pub) rig_msgs/PlayoutResult  complete response, or why there is none
+  rig/response_chunks (pub) rig_msgs/TimeHistoryChunk  a large response in pieces, published before
+                                                   its PlayoutResult (whose response then has no
+                                                   samples) when someone subscribes to them
   rig/force_stream   (pub) rig_msgs/ForceBlock     response blocks while playing
   rig/status         (pub) rig_msgs/RigStatus      state, channels, limits (latched; every
                                                    status_period_s and on every change)
@@ -31,9 +35,10 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rig_contract import qos
+from rig_contract.chunks import Assembled, ChunkAssembler, ChunkError, chunk_messages, needs_chunks, publish_chunks
 from rig_contract.codes import PURPOSE_NAMES, RESULT_CODES, STATE_CODES
 from rig_contract.convert import channels_msg, samples_array, time_history_msg
-from rig_msgs.msg import ForceBlock, PlayoutResult, RigStatus, TimeHistory
+from rig_msgs.msg import ForceBlock, PlayoutResult, RigStatus, TimeHistory, TimeHistoryChunk
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
@@ -45,6 +50,9 @@ from .playout import BlockEvent, DriveRequest, Outcome, PlayoutController, Playo
 from .stopping import stop_on_signals
 
 ABORT_SERVICE: str = qos.ABORT_SERVICE
+
+#: a large drive none of whose pieces arrived for this long is discarded, s
+CHUNK_IDLE_S = 30.0
 
 _LEVELS = {"idle": DiagnosticStatus.OK, "playing": DiagnosticStatus.OK, "tripped": DiagnosticStatus.ERROR,
            "fault": DiagnosticStatus.ERROR}
@@ -93,6 +101,11 @@ class RigSimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC, qos.RELIABLE)
         self.worker = PlayoutWorker(self.controller, self._publish_outcome)
         self.sub_drive = self.create_subscription(TimeHistory, qos.DRIVE_TOPIC, self._on_drive, qos.RELIABLE)
+        self.assembler = ChunkAssembler()
+        self.sub_chunks = self.create_subscription(TimeHistoryChunk, qos.DRIVE_CHUNKS_TOPIC, self._on_drive_chunk,
+                                                   qos.CHUNKS)
+        self.pub_chunks = self.create_publisher(TimeHistoryChunk, qos.RESPONSE_CHUNKS_TOPIC, qos.CHUNKS)
+        self.chunk_timer = self.create_timer(CHUNK_IDLE_S / 3, self._expire_chunks)
         self.srv_reset = self.create_service(Trigger, qos.RESET_SERVICE, self._on_reset)
         self.srv_abort = self.create_service(Trigger, ABORT_SERVICE, self._on_abort)
         self.timer = self.create_timer(self.settings.status_period_s, self._publish_status)
@@ -185,6 +198,36 @@ class RigSimNode(Node):
                            channels=[c.name for c in msg.channels], units=[c.unit for c in msg.channels],
                            samples=[samples_array(c.samples) for c in msg.channels], purpose=int(msg.purpose),
                            iteration=int(msg.iteration))
+        self._queue(req)
+
+    def _on_drive_chunk(self, msg: TimeHistoryChunk) -> None:
+        """A piece of a large drive; the drive is queued like :meth:`_on_drive`'s once complete."""
+        try:
+            whole = self.assembler.add(msg)
+        except ChunkError as exc:
+            self._answer_bad_pieces(msg, str(exc))
+            return
+        for rid in self.assembler.dropped:
+            self.get_logger().warning(f"drive {rid!r}: discarded incomplete (a newer large drive arrived)")
+        self.assembler.dropped.clear()
+        if whole is not None:
+            self._queue(drive_request(whole))
+
+    def _answer_bad_pieces(self, msg: TimeHistoryChunk, why: str) -> None:
+        """A drive whose pieces contradict each other: answered REJECTED (if it is this rig's)."""
+        if msg.part.rig_name != self.rig_name:
+            return
+        self.get_logger().warning(f"drive {msg.part.id!r} rejected: {why}")
+        self.pub_result.publish(PlayoutResult(header=self._header(), drive_id=msg.part.id,
+                                              result=RESULT_CODES["rejected"], reason=why))
+
+    def _expire_chunks(self) -> None:
+        for rid in self.assembler.stale(CHUNK_IDLE_S):
+            self.get_logger().warning(f"drive {rid!r}: {self.assembler.describe_missing(rid)} for "
+                                      f"{CHUNK_IDLE_S:g} s; discarded (the sender retries)")
+            self.assembler.discard(rid)
+
+    def _queue(self, req: DriveRequest) -> None:
         if self.controller.addressed(req):      # another rig's drive is not even queued
             self.worker.submit(req)
 
@@ -198,13 +241,15 @@ class RigSimNode(Node):
             total_samples=int(ev.total_samples), sample_rate=float(m.sample_rate),
             channels=channels_msg(m.response_channels, m.response_units, ev.response)))
 
-    def result_msg(self, outcome: Outcome) -> PlayoutResult:
+    def result_msg(self, outcome: Outcome, with_samples: bool = True) -> PlayoutResult:
         """An outcome as a PlayoutResult whose response carries the drive's id and this rig's name.
 
         Parameters
         ----------
         outcome : Outcome
             The controller's answer.
+        with_samples : bool
+            False: the response's channels without samples (they went as pieces).
 
         Returns
         -------
@@ -213,7 +258,8 @@ class RigSimNode(Node):
         """
         m, req = self.model, outcome.request
         header = self._header()
-        response = time_history_msg(outcome.response.reshape(-1, len(m.responses)), sample_rate=m.sample_rate,
+        samples = outcome.response.reshape(-1, len(m.responses))
+        response = time_history_msg(samples if with_samples else samples[:0], sample_rate=m.sample_rate,
                                     names=m.response_channels, units=m.response_units, kind="response",
                                     purpose=PURPOSE_NAMES.get(req.purpose, ""), iteration=req.iteration,
                                     record_id=req.drive_id, rig_name=self.rig_name, header=header)
@@ -223,12 +269,44 @@ class RigSimNode(Node):
                              samples_played=int(outcome.samples_played), response=response)
 
     def _publish_outcome(self, outcome: Outcome) -> None:
-        self.pub_result.publish(self.result_msg(outcome))
+        """The answer: one PlayoutResult, or a large response's pieces first and then the result
+        without samples, when someone listens to the pieces (rig_contract.chunks)."""
+        response = outcome.response.reshape(-1, len(self.model.responses))
+        if not (needs_chunks(response) and self.pub_chunks.get_subscription_count() > 0):
+            self.pub_result.publish(self.result_msg(outcome))
+            return
+        m, req = self.model, outcome.request
+        count, acked = publish_chunks(self.pub_chunks, chunk_messages(
+            response, sample_rate=m.sample_rate, names=m.response_channels, units=m.response_units,
+            kind="response", purpose=int(req.purpose), iteration=req.iteration, record_id=req.drive_id,
+            rig_name=self.rig_name, header=self._header()))
+        if not acked:
+            self.get_logger().warning(f"response of {req.drive_id!r}: {count} pieces sent, not all acknowledged")
+        self.pub_result.publish(self.result_msg(outcome, with_samples=False))
 
     def destroy_node(self) -> None:
         """Abort the playout in flight (answered ABORTED), stop the worker, destroy the node."""
         self.worker.close()
         super().destroy_node()
+
+
+def drive_request(whole: Assembled) -> DriveRequest:
+    """A drive reassembled from its pieces as the controller's request.
+
+    Parameters
+    ----------
+    whole : Assembled
+        The reassembled drive.
+
+    Returns
+    -------
+    DriveRequest
+        Its channels as columns of the one reassembled array.
+    """
+    return DriveRequest(drive_id=whole.record_id, rig_name=whole.rig_name, sample_rate=whole.sample_rate,
+                        channels=whole.names, units=whole.units,
+                        samples=[whole.data[:, i] for i in range(whole.data.shape[1])],
+                        purpose=int(whole.purpose), iteration=int(whole.iteration))
 
 
 def run(args: Optional[list[str]], stop: threading.Event) -> int:

@@ -42,6 +42,8 @@ __all__ = ["IDLE", "PLAYING", "TRIPPED", "FAULT", "COMPLETED", "REJECTED", "ABOR
 IDLE, PLAYING, TRIPPED, FAULT = "idle", "playing", "tripped", "fault"
 # results (rig_contract.codes.RESULT_CODES names; "tripped" is both)
 COMPLETED, REJECTED, ABORTED = "completed", "rejected", "aborted"
+#: samples the retry cache keeps at most, bytes (the latest outcome is always kept)
+CACHE_BYTES = 512 * 1024 * 1024
 
 
 class PlayoutController:
@@ -61,6 +63,9 @@ class PlayoutController:
         Length of the ramp to zero after an abort, s.
     cache_size : int
         Played outcomes kept for retried ids.
+    cache_bytes : int
+        Their response and drive samples kept at most (the latest outcome always: a 24-channel
+        30-minute playout is 354 MB, eight of them would be 2.8 GB).
     on_block : callable, optional
         Called with a :class:`BlockEvent` for every block (on the playing thread).
     on_state : callable, optional
@@ -70,7 +75,7 @@ class PlayoutController:
     """
 
     def __init__(self, model: RigModel, rig_name: str, *, block_size: int = 128, real_time_factor: float = 0.0,
-                 abort_ramp_s: float = 0.25, cache_size: int = 8,
+                 abort_ramp_s: float = 0.25, cache_size: int = 8, cache_bytes: int = CACHE_BYTES,
                  on_block: Optional[Callable[[BlockEvent], None]] = None,
                  on_state: Optional[Callable[[RigState], None]] = None, logger: Any = None) -> None:
         if block_size < 1 or real_time_factor < 0 or abort_ramp_s < 0 or cache_size < 0:
@@ -86,6 +91,7 @@ class PlayoutController:
         self._state = RigState(IDLE, "", "", "", 0.0, 0)
         self._cache: "OrderedDict[str, Outcome]" = OrderedDict()
         self._cache_size = int(cache_size)
+        self._cache_bytes = int(cache_bytes)
         self._ignored: "OrderedDict[str, None]" = OrderedDict()
         self._abort = threading.Event()
         self._abort_reason = ""
@@ -216,9 +222,13 @@ class PlayoutController:
         outcome = self._play(req, drive)
         if outcome.result != REJECTED:
             self._cache[req.drive_id] = outcome
-            while len(self._cache) > self._cache_size:
+            while len(self._cache) > self._cache_size or (
+                    len(self._cache) > 1 and self._cached_bytes() > self._cache_bytes):
                 self._cache.popitem(last=False)
         return outcome
+
+    def _cached_bytes(self) -> int:
+        return sum(o.response.nbytes + o.drive_played.nbytes for o in self._cache.values())
 
     def _rejected(self, req: DriveRequest, why: str) -> Outcome:
         self.log.warning(f"drive {req.drive_id!r} rejected: {why}")
