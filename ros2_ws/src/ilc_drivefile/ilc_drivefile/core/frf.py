@@ -53,7 +53,8 @@ def h1_frf(drive: np.ndarray, response: np.ndarray, sample_rate: float, *,
     drive = np.asarray(drive, dtype=np.float64)
     response = np.asarray(response, dtype=np.float64)
     if drive.ndim != 2 or response.ndim != 2 or drive.shape[0] != response.shape[0]:
-        raise ValueError(f"drive {drive.shape} and response {response.shape} must be samples x channels of equal length")
+        raise ValueError(f"drive {drive.shape} and response {response.shape} must be samples x channels "
+                         "of equal length")
     if drive.shape[0] < nfft:
         raise ValueError(f"identification record of {drive.shape[0]} samples is shorter than nfft={nfft}")
     step = max(1, int(round(nfft * (1.0 - overlap))))

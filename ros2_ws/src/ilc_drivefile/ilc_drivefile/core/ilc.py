@@ -115,7 +115,8 @@ def broyden_update(impedance_lines: np.ndarray, drive_step: np.ndarray, response
     """
     out = impedance_lines.copy()
     n = out.shape[0]
-    mask = broyden_lines(out, inband_spectrum(drive_step, n, out.dtype.type), inband_spectrum(response_step, n, out.dtype.type),
+    dt = out.dtype.type
+    mask = broyden_lines(out, inband_spectrum(drive_step, n, dt), inband_spectrum(response_step, n, dt),
                          min_relative_energy=min_relative_energy, min_cosine=min_cosine,
                          max_relative_correction=max_relative_correction)
     return out, mask

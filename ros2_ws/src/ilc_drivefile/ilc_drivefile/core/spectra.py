@@ -133,7 +133,7 @@ def inband_spectrum(x: np.ndarray, lines: int, dtype: type = np.complex128, *,
 
 
 def record_from_lines(spectrum: np.ndarray, num_samples: int) -> np.ndarray:
-    """``numpy.fft.irfft`` of a spectrum given on the first lines (zero above): lines x channels -> samples x channels."""
+    """``numpy.fft.irfft`` of a spectrum given on its first lines (zero above): lines -> samples, per channel."""
     total = num_samples // 2 + 1
     lines = spectrum.shape[0]
     if lines > total:
