@@ -95,8 +95,14 @@ def test_found_when_installed_as_a_zip(tmp_path):
     assert "5376" in out.stdout
 
 
-def test_setup_installs_the_data_file():
-    assert '"ilc_drivefile.data": ["default_target.rsp"]' in (PKG / "setup.py").read_text()
+def test_the_installed_package_holds_the_data_files():
+    """The package as colcon installed it (first on the path) ships both target files."""
+    from importlib import resources
+    import ilc_drivefile
+    assert "install" in ilc_drivefile.__file__
+    for name in ("default_target.rsp", "full_vehicle_target.rsp"):
+        ref = resources.files("ilc_drivefile.data").joinpath(name)
+        assert ref.is_file() and ref.read_bytes()[:6] == b"FORMAT", name
 
 
 def test_iso8608_profile_level():

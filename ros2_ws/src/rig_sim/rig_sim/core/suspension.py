@@ -62,9 +62,44 @@ from scipy import signal
 from . import linearise as _lin
 from .base import BlockTrip, ChannelSpec, Playout, RigModel
 from .kernel import NSTATE, kernel_backend, simulate
+from .kernel.twin import rig_tanh
 from .params import SuspensionParams, param_vector
 
-__all__ = ["SuspensionParams", "SuspensionRig", "SuspensionPlayout", "kernel_backend"]
+__all__ = ["SuspensionParams", "SuspensionRig", "SuspensionPlayout", "kernel_backend", "interpolate_drive"]
+
+
+def interpolate_drive(drive: np.ndarray, start: int, stop: int, upsample: int,
+                      mm_columns: tuple[int, ...]) -> np.ndarray:
+    """Drive samples [start, stop) as controller-rate commands, mm columns in m.
+
+    Parameters
+    ----------
+    drive : ndarray
+        The whole drive, samples x channels.
+    start, stop : int
+        The block.
+    upsample : int
+        Controller steps per drive sample.
+    mm_columns : tuple of int
+        The displacement channels (mm in the file, m for the kernel).
+
+    Returns
+    -------
+    ndarray
+        (stop - start) * upsample x channels: linear interpolation between file samples
+        (towards sample ``stop`` when there is one, held at the last sample of the drive),
+        exactly the rows of the whole drive's interpolation.
+    """
+    L = upsample
+    end = min(stop + 1, drive.shape[0])
+    t = np.arange(start * L, stop * L) / L
+    idx = np.arange(start, end)
+    cmd = np.empty(((stop - start) * L, drive.shape[1]))
+    for c in range(drive.shape[1]):
+        cmd[:, c] = np.interp(t, idx, drive[start:end, c])
+    for c in mm_columns:
+        cmd[:, c] *= 1e-3
+    return cmd
 
 
 class SuspensionRig(RigModel):
@@ -168,7 +203,7 @@ class SuspensionRig(RigModel):
     def _flow(self, i: int, sp: float, P: float) -> float:
         """Valve flow of actuator ``i`` at spool ``sp`` and load pressure ``P`` (the orifice law)."""
         p = self.params
-        dd = p.supply_pressure - math.tanh(sp / p.valve_underlap) * P
+        dd = p.supply_pressure - rig_tanh(sp / p.valve_underlap) * P
         return p.valve_rated_flow[i] * sp * dd / math.sqrt(math.sqrt(dd * dd + p.orifice_eps ** 2)) \
             / math.sqrt(p.valve_rated_drop)
 
@@ -189,15 +224,7 @@ class SuspensionRig(RigModel):
             sample ``stop`` when there is one, held at the last sample of the drive), exactly
             the rows of the whole drive's interpolation.
         """
-        L = self.upsample
-        end = min(stop + 1, drive.shape[0])
-        t = np.arange(start * L, stop * L) / L
-        idx = np.arange(start, end)
-        cmd = np.empty(((stop - start) * L, 3))
-        for c in range(3):
-            cmd[:, c] = np.interp(t, idx, drive[start:end, c])
-        cmd[:, 2] *= 1e-3
-        return cmd
+        return interpolate_drive(drive, start, stop, self.upsample, (2,))
 
     def noise(self, n: int) -> np.ndarray:
         """The next samples of transducer noise from the rig's generator.

@@ -82,14 +82,26 @@
 #include <math.h>
 
 static double orif(double d, double eps) { return d / sqrt(sqrt(d * d + eps * eps)); }
+/* The hyperbolic tangent as 1 - 2 / (exp(2 x) + 1): within 2e-16 of libm's (absolute), and about
+   twice as fast (it was most of this kernel's time).  Beyond |x| = 19.5 the expression rounds to
+   exactly +-1 in double precision, which is returned without calling exp.  The twin evaluates
+   the same expression with math.exp. */
+static double rig_tanh(double x)
+{
+    if (x > 19.5) return 1.0;
+    if (x < -19.5) return -1.0;
+    return 1.0 - 2.0 / (exp(2.0 * x) + 1.0);
+}
 static double clamp1(double u) { return u > 1.0 ? 1.0 : (u < -1.0 ? -1.0 : u); }
 
-/* Time derivative of the continuous states (0..15) with the valve command u held.
-   aux: 0-2 acceleration, 3-5 spindle force (preload removed), 6-8 load-cell force,
-   9-11 piston displacement. */
-static void deriv(const double *s, const double *u, const double *p, double *ds, double *aux)
+/* Forces of the suspension on the spindle, R = (rx, ry, rz) [N] (the body gets +R at the
+   corner), and ds[15], the strut force's rate.  The suspension deflects with the spindle's
+   motion relative to the body attachment: b = (displacement x y z, velocity x y z) of the
+   attachment in the corner's axes, or NULL for a body fixed on the fixture (this rig). */
+static void corner_suspension(const double *s, const double *b, const double *p, double *ds, double *R)
 {
-    const double x = s[0], y = s[1], z = s[2], vx = s[3], vy = s[4], vz = s[5];
+    double x = s[0], y = s[1], z = s[2], vx = s[3], vy = s[4], vz = s[5];
+    if (b) { x -= b[0]; y -= b[1]; z -= b[2]; vx -= b[3]; vy -= b[4]; vz -= b[5]; }
     double dxk = AX1 + 2.0 * AX2 * z, dyk = AY1 + 2.0 * AY2 * z;
     double ex = x - (AX1 * z + AX2 * z * z), ey = y - (AY1 * z + AY2 * z * z);
     double evx = vx - dxk * vz, evy = vy - dyk * vz;
@@ -101,7 +113,8 @@ static void deriv(const double *s, const double *u, const double *p, double *ds,
     d = -GR - z;
     if (d > 0.0) { double d2 = d * d; rz -= KR2 * d2 + KR4 * d2 * d2; }
     double vd = MR * vz;
-    double tc = tanh(vd / VKC), tr = tanh(vd / VKR), tb = tanh(vd / VB), tf = tanh(vd / VF);
+    double tc = rig_tanh(vd / VKC), tb = rig_tanh(vd / VB), tf = rig_tanh(vd / VF);
+    double tr = VKR == VKC ? tc : rig_tanh(vd / VKR);      /* equal knees (the default): the same value */
     double fc = CCH * vd + (CCL - CCH) * VKC * tc;
     double fr = CRH * vd + (CRL - CRH) * VKR * tr;
     double w = 0.5 * (1.0 + tb);
@@ -121,8 +134,38 @@ static void deriv(const double *s, const double *u, const double *p, double *ds,
     }
     rz += MR * fs;
     rz -= rx * dxk + ry * dyk;
-    double R[3] = {rx, ry, rz};
+    R[0] = rx; R[1] = ry; R[2] = rz;
+}
 
+/* The valves' flow-gain hand-over at null, tanh(spool / underlap), of the three actuators. */
+static void corner_valve_signs(const double *s, const double *p, double *T)
+{
+    int i;
+    for (i = 0; i < 3; i++) T[i] = rig_tanh(s[9 + i] / SU);
+}
+
+/* The valve flows Q of the three actuators (turbulent orifice, regularised at zero drop; spool
+   clamped at its end stops), given their hand-over values T.  Split from corner_motion (and the
+   hand-over from the flows) so that the vehicle kernel evaluates the twelve valves' independent
+   chains of divisions, square roots and exponentials one after another. */
+static void corner_flows(const double *s, const double *p, const double *T, double *Q)
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        double P = s[6 + i], sp = s[9 + i];
+        double spc = clamp1(sp);
+        Q[i] = QR(i) * spc * orif(PS - T[i] * P, EPSP) / SQDPR;
+    }
+}
+
+/* The rig side of the corner with the valve command u held, the suspension forces R and the
+   valve flows Q: actuators (links, oil columns, spools) and the spindle's motion; rates of
+   states 0..14.  aux: 0-2 acceleration, 3-5 spindle force (preload removed), 6-8 load-cell
+   force, 9-11 piston displacement. */
+static void corner_motion(const double *s, const double *u, const double *p, const double *R, const double *Q,
+                          double *ds, double *aux)
+{
+    const double x = s[0], y = s[1], z = s[2], vx = s[3], vy = s[4], vz = s[5];
     double Sx = sqrt(L(0) * L(0) - y * y - z * z);
     double Sy = sqrt(L(1) * L(1) - x * x - z * z);
     double Sz = sqrt(L(2) * L(2) - x * x - y * y);
@@ -133,9 +176,7 @@ static void deriv(const double *s, const double *u, const double *p, double *ds,
     for (i = 0; i < 3; i++) {
         double qd = J[i][0] * vx + J[i][1] * vy + J[i][2] * vz;
         double P = s[6 + i], sp = s[9 + i];
-        double spc = clamp1(sp);
-        double Q = QR(i) * spc * orif(PS - tanh(sp / SU) * P, EPSP) / SQDPR;
-        ds[6 + i] = KH(i) * (Q - A(i) * qd - CL(i) * P);
+        ds[6 + i] = KH(i) * (Q[i] - A(i) * qd - CL(i) * P);
         ds[9 + i] = s[12 + i];
         ds[12 + i] = WV(i) * WV(i) * (u[i] - sp) - 2.0 * ZV * WV(i) * s[12 + i];
         fa[i] = P * A(i) - CA * qd;
@@ -149,6 +190,50 @@ static void deriv(const double *s, const double *u, const double *p, double *ds,
         aux[j] = a;
         aux[3 + j] = MH * a + R[j] - (j == 2 ? W : 0.0);
         aux[6 + j] = fa[j] - MP(j) * a;
+    }
+}
+
+/* Time derivative of the continuous states (0..15) of the corner on its fixture. */
+static void deriv(const double *s, const double *u, const double *p, double *ds, double *aux)
+{
+    double R[3], T[3], Q[3];
+    corner_suspension(s, 0, p, ds, R);
+    corner_valve_signs(s, p, T);
+    corner_flows(s, p, T, Q);
+    corner_motion(s, u, p, R, Q, ds, aux);
+}
+
+/* The discrete PID of the three actuators (one-sample computation delay): c = this step's
+   command (N, N, m), aux from the derivative at the step's start; updates the controller
+   states of s (16-24, 28-30) and returns the new valve command in unew (held next step).
+   Measurement = load-cell force (x, y) or piston displacement (z). */
+static void corner_pid(const double *c, double *s, const double *aux, const double *p, double *unew)
+{
+    const double dt = DT;
+    int i;
+    for (i = 0; i < 3; i++) {
+        double meas = (i < 2) ? aux[6 + i] : aux[9 + i];
+        double e = c[i] - meas;
+        double dfl = AD * s[19 + i] + (1.0 - AD) * (-(meas - s[22 + i]) / dt);
+        double dc = (c[i] - s[28 + i]) / dt;
+        double ur = KP(i) * e + s[16 + i] + KD(i) * dfl + KF(i) * dc;
+        if ((ur < 1.0 && ur > -1.0) || (ur >= 1.0 && e < 0.0) || (ur <= -1.0 && e > 0.0))
+            s[16 + i] += KI(i) * e * dt;
+        unew[i] = clamp1(ur);
+        s[19 + i] = dfl;
+        s[22 + i] = meas;
+        s[28 + i] = c[i];
+    }
+}
+
+/* Spool end stops after a step, then the new valve command is held (states 9-14, 25-27). */
+static void corner_end_step(double *s, const double *unew)
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        if (s[9 + i] > 1.0) { s[9 + i] = 1.0; if (s[12 + i] > 0.0) s[12 + i] = 0.0; }
+        if (s[9 + i] < -1.0) { s[9 + i] = -1.0; if (s[12 + i] < 0.0) s[12 + i] = 0.0; }
+        s[25 + i] = unew[i];
     }
 }
 
@@ -166,21 +251,8 @@ int rig_simulate(int n, const double *cmd, const double *p, double *state, doubl
         for (i = 0; i < 3; i++) u[i] = s[25 + i];
         deriv(s, u, p, k1, aux);
         for (i = 0; i < 3; i++) { out[RIG_NOUT * k + i] = aux[3 + i]; out[RIG_NOUT * k + 3 + i] = aux[9 + i]; }
-        /* discrete PID: measurement = load-cell force (x, y) or piston displacement (z) */
         double unew[3];
-        for (i = 0; i < 3; i++) {
-            double meas = (i < 2) ? aux[6 + i] : aux[9 + i];
-            double e = c[i] - meas;
-            double dfl = AD * s[19 + i] + (1.0 - AD) * (-(meas - s[22 + i]) / dt);
-            double dc = (c[i] - s[28 + i]) / dt;
-            double ur = KP(i) * e + s[16 + i] + KD(i) * dfl + KF(i) * dc;
-            if ((ur < 1.0 && ur > -1.0) || (ur >= 1.0 && e < 0.0) || (ur <= -1.0 && e > 0.0))
-                s[16 + i] += KI(i) * e * dt;
-            unew[i] = clamp1(ur);
-            s[19 + i] = dfl;
-            s[22 + i] = meas;
-            s[28 + i] = c[i];
-        }
+        corner_pid(c, s, aux, p, unew);
         /* classical RK4 over one controller period with the held valve command */
         for (i = 0; i < RIG_NI; i++) tmp[i] = s[i] + 0.5 * dt * k1[i];
         deriv(tmp, u, p, k2, auxd);
@@ -189,12 +261,7 @@ int rig_simulate(int n, const double *cmd, const double *p, double *state, doubl
         for (i = 0; i < RIG_NI; i++) tmp[i] = s[i] + dt * k3[i];
         deriv(tmp, u, p, k4, auxd);
         for (i = 0; i < RIG_NI; i++) s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        for (i = 0; i < 3; i++) {
-            /* spool end stops */
-            if (s[9 + i] > 1.0) { s[9 + i] = 1.0; if (s[12 + i] > 0.0) s[12 + i] = 0.0; }
-            if (s[9 + i] < -1.0) { s[9 + i] = -1.0; if (s[12 + i] < 0.0) s[12 + i] = 0.0; }
-            s[25 + i] = unew[i];
-        }
+        corner_end_step(s, unew);
         for (i = 0; i < RIG_NI; i++) if (!isfinite(s[i])) return k + 1;
     }
     return 0;
