@@ -5,7 +5,7 @@ The ILC side finds the rig (its ``rig/status``, in any namespace), publishes ``r
 rig_contract.chunks.CHUNK_BYTES in pieces on ``rig/drive_chunks`` when the rig subscribes to
 them) and waits for the ``rig/playout_result`` carrying the same id (its response reassembled
 from ``rig/response_chunks`` when it comes in pieces), while it watches the status heartbeat: a rig
-silent for three status periods is dead. On a stop request the playout in flight is
+silent for three status periods (and at least a second) is dead. On a stop request the playout in flight is
 aborted with the rig's ``rig/abort`` service. Any rig bridge that honours these topics
 (rig_contract.qos) can be iterated on.
 """
@@ -32,6 +32,9 @@ from std_srvs.srv import Trigger
 DISCOVERY_GRACE_S = 1.0
 #: heartbeat periods of silence after which the rig is dead
 SILENT_PERIODS = 3.0
+#: and at least this long, s: a fast heartbeat (0.1-0.2 s) is late by more than three periods
+#: whenever the ILC process is busy for a moment (an update, a record write, a loaded machine)
+SILENT_MIN_S = 1.0
 #: a response in pieces none of which arrived for this long is incomplete (the drive is retried), s
 PIECE_IDLE_S = 30.0
 
@@ -136,7 +139,7 @@ class Heartbeat:
         return 0.0 if self.last is None else time.monotonic() - self.last
 
     def dead(self) -> bool:
-        return self.last is not None and self.silent_for() > SILENT_PERIODS * max(self.period, 0.05)
+        return self.last is not None and self.silent_for() > max(SILENT_PERIODS * self.period, SILENT_MIN_S)
 
 
 class RosRig:
@@ -376,7 +379,8 @@ class RosRig:
     def _check_alive(self, info: RigInfo, drive_id: str) -> None:
         if self.heartbeat.dead():
             raise RigError(f"rig {info.name!r} is silent: no status for {self.heartbeat.silent_for():.1f} s "
-                           f"({SILENT_PERIODS:g} periods of {self.heartbeat.period:.3g} s) during drive {drive_id}")
+                           f"(limit {SILENT_PERIODS:g} periods of {self.heartbeat.period:.3g} s, at least {SILENT_MIN_S:g} s) "
+                           f"during drive {drive_id}")
 
     def _response(self, result: PlayoutResult, drive_id: str, info: RigInfo,
                   pieces: Optional[Assembled] = None) -> np.ndarray:
