@@ -63,3 +63,62 @@ def test_timeline_without_identification_starts_at_zero():
     tl = Timeline(0, 100.0, 100)
     assert tl.place("initial", 0, 300)[0] == 0.0
     assert tl.place("iteration", 2, 300)[0] == pytest.approx(2 * math.ceil(3.0 + 2.0))
+
+
+class _Captured:
+    """A stand-in for the writer thread's worker: keeps what write_playout hands it."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list[np.ndarray]] = {}
+        self.stamps: list[np.ndarray] = []
+        self.big: list[str] = []
+
+    def add_rows(self, signals, log_ns):
+        for topic, data in signals:
+            self.rows.setdefault(topic, []).append(np.asarray(data))
+        self.stamps.append(np.asarray(log_ns))
+
+    def add_big(self, topic, log_ns, size, buffers):
+        assert sum(len(memoryview(b).cast("B")) for b in buffers) == size
+        self.big.append(topic)
+
+    def add_small(self, topic, log_ns, data):
+        pass
+
+    def checkpoint(self):
+        pass
+
+
+@pytest.mark.parametrize("bucket", [1, 7])
+def test_frames_made_block_by_block_equal_the_whole_playouts(monkeypatch, bucket):
+    """The writer makes a long playout's frames in blocks (bounded memory): the same frames,
+    stamps and order as made in one piece, the target and the error included."""
+    from ilc_drivefile.record import playout as rp
+    rng = np.random.default_rng(11)
+    n, c, lead = 1000, 3, 64
+    target = rng.standard_normal((n - 2 * lead, c))
+    tl = Timeline(1_700_000_000 * 10**9, 256.0, target_samples=target.shape[0], gap_s=1.0)
+    tl.place("initial", 0, n)
+    sig = rp.Signals(tl, "cid", "rig", ["a", "b", "c"], ["N"] * 3, ["u", "v", "w"], ["V"] * 3, target, bucket, False)
+    job = rp.PlayoutJob(1, "initial", 1, 0, tl.window_start_s(0), rng.standard_normal((n, c)),
+                        rng.standard_normal((n, c)), np.float32, 1.0, "d-1", True, {"event": "playout"})
+    whole, parts = _Captured(), _Captured()
+    monkeypatch.setattr(rp, "FRAME_BLOCK", 10 ** 9)
+    rp.write_playout(whole, sig, job)
+    monkeypatch.setattr(rp, "FRAME_BLOCK", 50)
+    rp.write_playout(parts, sig, job)
+    assert len(parts.stamps) > 10 and len(whole.stamps) == 1
+    assert list(parts.rows) == list(whole.rows) and len(whole.rows) == 4          # target, drive, response, error
+    for topic in whole.rows:
+        np.testing.assert_array_equal(np.concatenate(parts.rows[topic]), whole.rows[topic][0])
+    np.testing.assert_array_equal(np.concatenate(parts.stamps), whole.stamps[0])
+    assert parts.big == whole.big == ["/campaign/drive", "/campaign/response"]
+
+
+def test_playouts_waiting_for_the_writer_are_bounded_by_bytes():
+    from ilc_drivefile.record.writer import QUEUED_PLAYOUT_BYTES, queued_playouts
+    assert queued_playouts(2, (5376, 3), 3, 4) == 2                          # the default campaign
+    assert queued_playouts(2, (30 * 60 * 512, 24), 24, 4) == 1                # 24 x 30 min: 177 MB a playout
+    assert queued_playouts(2, (10 ** 9, 24), 24, 8) == 1                      # never none
+    n = QUEUED_PLAYOUT_BYTES // (2 * 6 * 4)
+    assert queued_playouts(4, (n, 3), 3, 4) == 2

@@ -183,6 +183,73 @@ def broyden_lines(lines: np.ndarray, s: np.ndarray, dy: np.ndarray, *, min_relat
 GAIN_MODES = ("global", "band", "channel")
 
 
+class TrackingError:
+    """e = r - y on a played record (the e of eqs 10 and 26), made a group of channels at a time.
+
+    The complex band gains need e's spectrum one channel at a time, so at full-vehicle scale
+    the record-sized e (177 MB for 24 channels x 30 min at 512 Hz) is never held;
+    ``np.asarray(error)`` makes it whole where a function needs every channel at once.
+
+    Parameters
+    ----------
+    target : ndarray, shape (section samples, channels)
+        r on the target section.
+    section : slice
+        Where the target sits in the played record (between lead-in and lead-out).
+    response : ndarray, shape (samples, channels)
+        y, the whole played record.
+    """
+
+    def __init__(self, target: np.ndarray, section: slice, response: np.ndarray) -> None:
+        self.target, self.section, self.response = target, section, response
+        self.shape = response.shape
+        self.size = response.size
+
+    def columns(self, cols: slice) -> np.ndarray:
+        """e[:, cols] as a new array."""
+        e = np.negative(self.response[:, cols])
+        e[self.section] += self.target[:, cols]
+        return e
+
+    def __getitem__(self, key: tuple) -> np.ndarray:
+        """``e[:, cols]`` (the only indexing the per-channel transforms use)."""
+        rows, cols = key
+        if rows != slice(None):
+            raise IndexError("a TrackingError is indexed by whole columns: e[:, cols]")
+        return self.columns(cols)
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        e = self.columns(slice(None))
+        return e if dtype is None else e.astype(dtype, copy=False)
+
+
+class RecordDifference:
+    """``a - b`` of two equally shaped records, made a group of channels at a time.
+
+    What eq 19 needs of a drive step s = u_{k+1} - u_k is its spectrum on the in-band lines,
+    taken one channel at a time (:func:`~ilc_drivefile.core.spectra.inband_spectrum`), so the
+    record-sized difference is never held; ``np.asarray`` makes it whole.
+    """
+
+    def __init__(self, a: np.ndarray, b: np.ndarray) -> None:
+        if a.shape != b.shape:
+            raise ValueError(f"records of shapes {a.shape} and {b.shape}")
+        self.a, self.b = a, b
+        self.shape = a.shape
+        self.size = a.size
+
+    def __getitem__(self, key: tuple) -> np.ndarray:
+        """``(a - b)[:, cols]``."""
+        rows, cols = key
+        if rows != slice(None):
+            raise IndexError("a RecordDifference is indexed by whole columns: d[:, cols]")
+        return self.a[:, cols] - self.b[:, cols]
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        d = self.a - self.b
+        return d if dtype is None else d.astype(dtype, copy=False)
+
+
 def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
                     mode: str, band_index: np.ndarray | None = None, complex_gain: bool = False) -> np.ndarray:
     """Optimal gains along a direction from one measured pair (eq 26, generalised).
@@ -206,6 +273,8 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     """
     if complex_gain:
         return _complex_gains(error, increment, played_gain, weights, mode=mode, band_index=band_index)
+    if isinstance(error, TrackingError):
+        error = np.asarray(error)
     w = np.asarray(weights, dtype=np.float64)
     played = np.asarray(played_gain, dtype=np.float64).reshape(-1)
     glob = optimal_gain(error, increment, float(played[0]), w)
@@ -247,12 +316,16 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
     lines = n // 2 + 1 if lines is None else int(lines)
     w2 = np.asarray(weights, dtype=np.float64) ** 2
     de = inband_spectrum(increment, lines, memo=MEMO)        # Broyden's dy next (eq 19)
-    known = MEMO.get(error, lines)                           # the target's, when it is the error
+    lazy = isinstance(error, TrackingError)
+    known = None if lazy else MEMO.get(error, lines)         # the target's, when it is the error
     num = np.zeros(lines, dtype=np.complex128)
     den = np.zeros(lines)
     for c in range(0, error.shape[1], GROUP):
         g = slice(c, c + GROUP)
-        ee = known[:lines, g] if known is not None else np.fft.rfft(error[:, g], axis=0)[:lines]
+        if known is not None:
+            ee = known[:lines, g]
+        else:
+            ee = np.fft.rfft(error.columns(g) if lazy else error[:, g], axis=0)[:lines]
         d = de[:, g]
         num += (d.conj() * ee) @ w2[g]
         den += (d.real ** 2 + d.imag ** 2) @ w2[g]

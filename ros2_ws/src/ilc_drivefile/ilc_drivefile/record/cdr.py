@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -48,11 +49,12 @@ def _stamp(prefix: CdrPrefix, stamp_ns: int, frame_id: str) -> None:
 
 def time_history(*, stamp_ns: int, record_id: str, rig_name: str, kind: int, purpose: int, iteration: int,
                  sample_rate: float, names: Sequence[str], units: Sequence[str], data: np.ndarray,
-                 frame_id: str = "") -> tuple[int, Iterator[bytes | memoryview]]:
+                 frame_id: str = "", precision: Any = None) -> tuple[int, Iterator[bytes | memoryview]]:
     """``(size, buffers)`` of a ``rig_msgs/TimeHistory`` holding ``data`` (samples x channels).
 
-    The buffers are made as they are consumed: channel ``i`` is converted to float64 only
-    when its turn comes.
+    The buffers are made as they are consumed: channel ``i`` is rounded to ``precision``
+    (a numpy float type, e.g. float32; None: as it is) and converted to float64 only when its
+    turn comes.
     """
     n, c = data.shape
     if len(names) != c or len(units) != c:
@@ -84,7 +86,8 @@ def time_history(*, stamp_ns: int, record_id: str, rig_name: str, kind: int, pur
         for i, part in enumerate(parts):
             yield part
             if n:
-                yield memoryview(np.ascontiguousarray(data[:, i], dtype="<f8")).cast("B")
+                col = data[:, i] if precision is None else data[:, i].astype(precision)
+                yield memoryview(np.ascontiguousarray(col, dtype="<f8")).cast("B")
 
     return size, buffers()
 

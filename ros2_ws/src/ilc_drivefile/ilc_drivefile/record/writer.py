@@ -41,6 +41,21 @@ from .worker import RecordWorker
 PRECISIONS = {"float32": np.float32, "float64": np.float64}
 
 
+#: samples the playouts waiting for the writer may hold together, bytes (at least one playout waits)
+QUEUED_PLAYOUT_BYTES = 256 * 1024 ** 2
+
+
+def queued_playouts(asked: int, target_shape: tuple[int, ...], drive_channels: int, itemsize: int,
+                    budget: int = QUEUED_PLAYOUT_BYTES) -> int:
+    """How many finished playouts may wait for the writer: ``asked``, fewer when their copies
+    (drive and response at the record's precision, the target's length) would exceed
+    ``budget`` -- a 24-channel 30-minute playout is 177 MB at float32 -- and at least one."""
+    samples = int(target_shape[0]) if target_shape else 0
+    channels = (int(target_shape[1]) if len(target_shape) > 1 else 1) + int(drive_channels)
+    per_playout = max(1, samples * channels * int(itemsize))
+    return max(1, min(int(asked), int(budget // per_playout)))
+
+
 class CampaignRecorder(Observer):
     """Writes the campaign record; see the module docstring and docs/campaign_record.md."""
 
@@ -76,8 +91,10 @@ class CampaignRecorder(Observer):
                                [str(u) for u in drive_units], target, bucket_size(sample_rate, frame_rate_hz),
                                bool(full_error))
         self._lock = threading.RLock()
+        self.max_queued_playouts = queued_playouts(max_queued_playouts, target.shape, len(drive_channels),
+                                                   np.dtype(PRECISIONS[precision]).itemsize)
         self._worker = RecordWorker(path, library="ilc_drivefile.record", compression_level=compression_level,
-                                    fsync=fsync, max_playouts=max_queued_playouts, append=before is not None)
+                                    fsync=fsync, max_playouts=self.max_queued_playouts, append=before is not None)
         self._seq = 0
         self._cursor_s = 0.0                       # campaign time between playouts
         self._current: Optional[dict[str, Any]] = None
@@ -169,9 +186,10 @@ class CampaignRecorder(Observer):
         if self._closed:
             return
         dtype = PRECISIONS[self.precision]
-        drive = np.array(playout.drive, dtype=dtype, copy=True)
-        response = np.array(playout.response, dtype=dtype, copy=True)
         self._worker.reserve_playout()      # outside the lock: ROS callbacks never wait on it
+        # the campaign's own arrays, not copies (177 MB at float32 for 24 x 30 min): the campaign
+        # never changes a played record, and it keeps the last accepted one anyway
+        drive, response = np.asarray(playout.drive), np.asarray(playout.response)
         with self._lock:
             cur = self._current or {"iteration": playout.iteration, "t0": self._cursor_s, "n": drive.shape[0],
                                     "seq": self._seq, "drive_id": None}
@@ -188,7 +206,7 @@ class CampaignRecorder(Observer):
             event = {"event": "playout", "t_s": round(cur["t0"], 9), "seq": seq, "purpose": purpose,
                      "iteration": k, "drive_id": did, "samples": int(drive.shape[0]),
                      "seconds": float(playout.seconds), "t0_s": cur["t0"], "t_start_ns": self.timeline.t_start_ns}
-            job = PlayoutJob(seq, purpose, self._codes[purpose], k, cur["t0"], drive, response,
+            job = PlayoutJob(seq, purpose, self._codes[purpose], k, cur["t0"], drive, response, dtype,
                              float(playout.seconds), did, with_target, clean(event))
             self._last = {"playout": playout, "seq": seq, "purpose": purpose, "drive_id": did, "t0": cur["t0"]}
             sig = self.signals

@@ -189,7 +189,7 @@ class Playout:
         self.played = 0
         self.ramp_start: Optional[int] = None
         self._check_limits = bool(response_limits)
-        self._blocks: list[np.ndarray] = []
+        self._out: Optional[np.ndarray] = None     # the response, filled block by block (no concatenation)
 
     @property
     def length(self) -> int:
@@ -209,11 +209,9 @@ class Playout:
         ndarray
             played x response channels.
         """
-        if not self._blocks:
+        if self._out is None:
             return np.zeros((0, len(self.model.responses)))
-        if len(self._blocks) > 1:
-            self._blocks = [np.concatenate(self._blocks, axis=0)]
-        return self._blocks[0]
+        return self._out[:self.played]
 
     def advance(self, samples: Optional[int] = None) -> np.ndarray:
         """Simulate the next block.
@@ -238,11 +236,22 @@ class Playout:
             trip = self._response_limit_trip(rows, start, trip)
         if trip is not None:
             rows = rows[:trip[0]]
-        self._blocks.append(rows)
+        self._keep(rows)
         self.played += rows.shape[0]
         if trip is not None:
             raise InterlockTrip(trip[1], trip[2], self.played, self.response())
         return rows
+
+    def _keep(self, rows: np.ndarray) -> None:
+        """Append a block to the response buffer (sized for the whole drive once; a ramp-down
+        that lengthens the playout grows it)."""
+        need = self.played + rows.shape[0]
+        if self._out is None or self._out.shape[0] < need:
+            grown = np.empty((max(need, self.length), rows.shape[1]), dtype=np.result_type(rows.dtype, np.float64))
+            if self._out is not None:
+                grown[:self.played] = self._out[:self.played]
+            self._out = grown
+        self._out[self.played:need] = rows
 
     def run(self) -> np.ndarray:
         """Play the rest of the drive in one block.

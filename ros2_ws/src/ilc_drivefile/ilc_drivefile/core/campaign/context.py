@@ -13,6 +13,7 @@ from typing import Optional
 import numpy as np
 
 from ..signals import cosine_taper, relative_rms_error_pct, sum_squared_difference
+from ..ilc import TrackingError
 from ..spectra import MEMO, MEMO_MIN_SIZE, inband_spectrum
 from .config import CampaignConfig, CampaignError
 
@@ -69,6 +70,11 @@ class CampaignContext:
         e = np.negative(response)
         e[self.section] += self.target
         return e
+
+    def tracking_error(self, response: np.ndarray) -> TrackingError:
+        """e = r - y as :class:`~ilc_drivefile.core.ilc.TrackingError`: made a channel at a time
+        where the gains take its spectrum (no record-sized copy)."""
+        return TrackingError(self.target, self.section, response)
 
     def total_error(self, response: np.ndarray) -> float:
         """||e||^2 weighted by the target RMS per channel (eq 10's norm, relative channels).

@@ -20,6 +20,7 @@ from typing import Optional
 import numpy as np
 
 from ..frf import FrfEstimate, interpolated_matvec
+from ..ilc import RecordDifference
 from ..spectra import inband_spectrum, record_from_lines
 
 #: limits are met with this relative margin, so rounding never lands a sample on the wrong side
@@ -102,7 +103,7 @@ class LimitGuard:
         inband = (estimate.freqs >= 0) & (estimate.freqs <= band[1])
         self._frf = (estimate.freqs[inband], np.ascontiguousarray(estimate.frf[inband]), freqs[:stored])
 
-    def predicted_step(self, step: np.ndarray) -> np.ndarray:
+    def predicted_step(self, step: "np.ndarray | RecordDifference") -> np.ndarray:
         """G delta for a drive step delta (samples x drives): IFFT(G(f) FFT(delta)) on the record lines."""
         assert self._frf is not None
         f_frf, frf, f_rec = self._frf
@@ -121,7 +122,7 @@ class LimitGuard:
                     best = LimitScale(s, "drive", c, i)
         if (self.response_limits is not None and self._frf is not None
                 and self.response_limits.size == self._frf[1].shape[1]):
-            predicted = self.predicted_step(drive_next - drive_now)
+            predicted = self.predicted_step(RecordDifference(drive_next, drive_now))   # no record-sized step
             if not within(self.response_limits, predicted, response_now):
                 s, c, i = largest_scale(response_now, predicted, self.response_limits)
                 if s < best.scale:

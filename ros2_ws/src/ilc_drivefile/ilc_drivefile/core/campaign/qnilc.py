@@ -23,7 +23,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..ilc import apply_gains, band_lines, gains_from_pair, search_direction
+from ..ilc import RecordDifference, apply_gains, band_lines, gains_from_pair, search_direction
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .context import CampaignContext
 from .localgain import LocalGainRule
@@ -182,10 +182,10 @@ class QnilcStrategy:
                        response: np.ndarray) -> Outcome:
         mem = state.memory
         assert state.response is not None and state.drive is not None
-        e = ctx.error(state.response)
+        e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
         mem.gains = mem.equiv = self.rule.measure(e, response - state.response, np.array([mem.lam]))  # eqs 25-26
         if self.opt.second_secant:
-            self._broyden(state, request.drive - state.drive, response - state.response)
+            self._broyden(state, RecordDifference(request.drive, state.drive), response - state.response)
         mem.pending = "begin"
         return Outcome("estimating")
 
@@ -195,10 +195,12 @@ class QnilcStrategy:
         assert state.response is not None and state.drive is not None and mem.gains is not None
         assert mem.equiv is not None
         dy = response - state.response
-        hindsight = self.rule.measure(ctx.error(state.response), dy, mem.gains)   # e freed before eq 19
+        e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
+        hindsight = self.rule.measure(e, dy, mem.gains)
+        del e                                                                        # freed before eq 19
         mem.attempts += 1
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
-        self._broyden(state, request.drive - state.drive, dy)   # eq 19: learn from every step played
+        self._broyden(state, RecordDifference(request.drive, state.drive), dy)   # eq 19: learn from every step played
         if not accepted:
             self._after_rejection(state, hindsight)
             return Outcome("rejected")
