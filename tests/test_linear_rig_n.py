@@ -89,3 +89,22 @@ def test_the_node_parameter_makes_and_checks_the_channel_count(ros):
                           ([Parameter("rig", value="suspension"), Parameter("channels", value=5)], "fixed")):
         with pytest.raises(ParameterError, match=words):
             RigSimNode(context=ros.context, node_name="rig_bad", parameter_overrides=params)
+
+
+def test_the_node_parameter_sets_the_linear_rigs_sample_rate(ros):
+    """``sample_rate:=512`` for the N-channel scale runs (a 512 Hz target needs a 512 Hz rig);
+    refused for a rig whose rate is its own, and out of range."""
+    from rig_sim.node import RigSimNode
+    from rig_sim.node_params import ParameterError
+    node = ros.add(RigSimNode(context=ros.context, node_name="rig_fs", parameter_overrides=[
+        Parameter("rig", value="linear"), Parameter("channels", value=4), Parameter("sample_rate", value=512)]))
+    assert node.model.sample_rate == 512.0 and len(node.model.drives) == 4
+    default = ros.add(RigSimNode(context=ros.context, node_name="rig_fs0", parameter_overrides=[
+        Parameter("rig", value="linear")]))
+    assert default.model.sample_rate == 256.0
+    for params, words in (([Parameter("rig", value="linear"), Parameter("sample_rate", value=-5.0)], "sample_rate"),
+                          ([Parameter("rig", value="linear"), Parameter("sample_rate", value=1e6)], "1..8192"),
+                          ([Parameter("rig", value="suspension"), Parameter("sample_rate", value=512.0)],
+                           "applies to rig linear")):
+        with pytest.raises(ParameterError, match=words):
+            RigSimNode(context=ros.context, node_name="rig_bad_fs", parameter_overrides=params)

@@ -18,6 +18,8 @@ from rclpy.node import Node
 from .core.base import RigModel
 from .core.registry import DEFAULT_RIG, RIG_NAMES, canonical_rig_name
 from .core.scaled_linear import MAX_CHANNELS
+#: the highest sample rate ``sample_rate`` accepts, Hz
+MAX_SAMPLE_RATE = 8192.0
 
 __all__ = ["ParameterError", "ParamSpec", "PARAMETERS", "NodeSettings", "declare_settings", "apply_limits",
            "coerce", "rig_kwargs", "check_channels", "default_rig_name", "optional_float"]
@@ -53,6 +55,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("seed", 0, "int", "seed of the measurement noise"),
     ParamSpec("channels", 3, "int", f"drive/response channel pairs of rig linear (1-{MAX_CHANNELS}; 3 = the "
                                     "benign 3x3 plant); the other rigs have fixed channels"),
+    ParamSpec("sample_rate", 0.0, "float", "sample rate of rig linear, Hz (0 = 256; > 0 up to 8192); the other "
+                                           "rigs have their own"),
     ParamSpec("block_size", 128, "int", "samples simulated and streamed per ForceBlock (>= 1)"),
     ParamSpec("status_period_s", 1.0, "float", "period of rig/status and /diagnostics, s (> 0)"),
     ParamSpec("abort_ramp_s", 0.25, "float", "after rig/abort the drive ramps to zero over this, s (>= 0)"),
@@ -107,6 +111,7 @@ class NodeSettings:
     noise_pct: float
     seed: int
     channels: int
+    sample_rate: float
     block_size: int
     status_period_s: float
     abort_ramp_s: float
@@ -145,6 +150,9 @@ def declare_settings(node: Node) -> NodeSettings:
         raise ParameterError("abort_ramp_s", f"must be >= 0, got {s.abort_ramp_s:g}")
     if not 1 <= s.channels <= MAX_CHANNELS:
         raise ParameterError("channels", f"must be 1..{MAX_CHANNELS}, got {s.channels}")
+    if not (s.sample_rate == 0 or 1.0 <= s.sample_rate <= MAX_SAMPLE_RATE):
+        raise ParameterError("sample_rate", f"must be 0 (the rig's own) or 1..{MAX_SAMPLE_RATE:g} Hz, "
+                                            f"got {s.sample_rate:g}")
     if s.rig_name != s.rig_name.strip():
         raise ParameterError("rig_name", f"has leading or trailing blanks: {s.rig_name!r}")
     return s
@@ -193,6 +201,8 @@ def rig_kwargs(settings: NodeSettings) -> dict[str, Any]:
         linear = False
     if linear:
         kwargs["channels"] = settings.channels
+        if settings.sample_rate > 0:
+            kwargs["sample_rate"] = settings.sample_rate
     return kwargs
 
 
@@ -207,6 +217,9 @@ def check_channels(model: RigModel, settings: NodeSettings) -> None:
         The node's parameters (``channels`` = 3, the default, or the model's own count is accepted).
     """
     n = len(model.drives)
+    if settings.sample_rate > 0 and abs(settings.sample_rate - float(model.sample_rate)) > 1e-9:
+        raise ParameterError("sample_rate", f"{settings.sample_rate:g} Hz given, but rig {model.name!r} runs at "
+                                            f"{float(model.sample_rate):g} Hz (sample_rate applies to rig linear)")
     if settings.channels not in (3, n):
         raise ParameterError("channels", f"{settings.channels} given, but rig {model.name!r} has {n} fixed "
                                          "channels (channels applies to rig linear)")
