@@ -230,6 +230,8 @@ class RigSimNode(Node):
 
     def _queue(self, req: DriveRequest) -> None:
         if self.controller.addressed(req):      # another rig's drive is not even queued
+            self.get_logger().debug(f"drive {req.drive_id!r} received: {len(req.samples)} channels x "
+                                    f"{len(req.samples[0]) if req.samples else 0} samples")
             self.worker.submit(req)
 
     def _on_block(self, ev: BlockEvent) -> None:
@@ -273,6 +275,8 @@ class RigSimNode(Node):
         """The answer: one PlayoutResult, or a large response's pieces first and then the result
         without samples, when someone listens to the pieces (rig_contract.chunks)."""
         response = outcome.response.reshape(-1, len(self.model.responses))
+        self.get_logger().debug(f"result of {outcome.request.drive_id!r} publishing: {outcome.result}, "
+                                f"{response.nbytes / 1e6:.1f} MB")
         if not (needs_chunks(response) and self.pub_chunks.get_subscription_count() > 0):
             self.pub_result.publish(self.result_msg(outcome))
             return
