@@ -289,15 +289,9 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     if mode == "band":
         if band_index is None:
             raise ValueError("band mode needs band_index")
-        used = np.flatnonzero(band_index >= 0)
-        lines = int(used[-1]) + 1 if used.size else 0
-        num_l, den_l, tot = _line_sums(increment, error, w, lines)
-        bi = band_index[:lines]
-        sel = bi >= 0
-        nb = int(band_index.max()) + 1
-        den = np.bincount(bi[sel], weights=den_l[sel], minlength=nb)
-        num = np.bincount(bi[sel], weights=num_l[sel].real, minlength=nb)
-        p = np.broadcast_to(played, (nb,))
+        num, den, tot, _ = _band_sums(increment, error, w, band_index)
+        num = num.real
+        p = np.broadcast_to(played, (den.size,))
         ok = den > 1e-6 * tot
         return np.where(ok, p * num / np.where(ok, den, 1.0), glob)
     raise ValueError(f"unknown gain mode {mode!r}; choose one of {', '.join(GAIN_MODES)}")
@@ -334,6 +328,25 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
     return num, den, float(per_channel @ w2)
 
 
+def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weights: np.ndarray,
+               band_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, complex]:
+    """Per band b: sum over its lines of :func:`_line_sums`' complex numerator and its
+    denominator; the all-lines energy reference; and the global complex gain over every
+    band's lines (what a band without energy falls back to)."""
+    used = np.flatnonzero(band_index >= 0)
+    lines = int(used[-1]) + 1 if used.size else 0
+    num_l, den_l, tot = _line_sums(increment, error, weights, lines)
+    bi = band_index[:lines]
+    sel = bi >= 0
+    nb = int(band_index.max()) + 1
+    glob_den = float(den_l[sel].sum())
+    glob = complex(num_l[sel].sum()) / glob_den if glob_den > 0 else 0.0
+    den = np.bincount(bi[sel], weights=den_l[sel], minlength=nb)
+    num = (np.bincount(bi[sel], weights=num_l[sel].real, minlength=nb)
+           + 1j * np.bincount(bi[sel], weights=num_l[sel].imag, minlength=nb))
+    return num, den, tot, glob
+
+
 def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
                    mode: str, band_index: np.ndarray | None) -> np.ndarray:
     """Complex gains per band (one band for ``global``): the complex line search of eq 20-21.
@@ -346,18 +359,8 @@ def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.nda
         band_index = np.zeros(total_lines, dtype=np.int64)
     elif mode != "band" or band_index is None:
         raise ValueError("complex gains need mode 'global' or 'band' (with band_index)")
-    used = np.flatnonzero(band_index >= 0)
-    lines = int(used[-1]) + 1 if used.size else 0
-    num_l, den_l, tot = _line_sums(increment, error, w, lines)
-    bi = band_index[:lines]
-    sel = bi >= 0
-    nb = int(band_index.max()) + 1
-    played = np.broadcast_to(np.asarray(played_gain).reshape(-1), (nb,))
-    glob_den = float(den_l[sel].sum())
-    glob = complex(num_l[sel].sum()) / glob_den if glob_den > 0 else 0.0
-    den = np.bincount(bi[sel], weights=den_l[sel], minlength=nb)
-    num = (np.bincount(bi[sel], weights=num_l[sel].real, minlength=nb)
-           + 1j * np.bincount(bi[sel], weights=num_l[sel].imag, minlength=nb))
+    num, den, tot, glob = _band_sums(increment, error, w, band_index)
+    played = np.broadcast_to(np.asarray(played_gain).reshape(-1), (den.size,))
     ok = den > 1e-6 * tot
     return played * np.where(ok, num / np.where(ok, den, 1.0), glob)
 
