@@ -27,9 +27,10 @@ def _totals(target, res):
 
 
 class MisleadingInitial:
-    """A noise-free linear rig whose transducers read 40 % of the truth during the initial
-    playout only: the gain the default takes from it is 2.5 times too high, so the first full
-    step overshoots (misleading estimates, as a drifting calibration gives)."""
+    """A noise-free linear rig whose transducers read 20 % of the truth during the initial
+    playout only: the gain it measures is 5 times too high, the default's first step (the
+    geometric mean with the model's 1, about 2.2, clipped to 2) overshoots (misleading
+    estimates, as a drifting calibration gives)."""
 
     def __init__(self) -> None:
         self.inner = benign_linear_rig(noise_pct=0.0)
@@ -38,7 +39,7 @@ class MisleadingInitial:
 
     def play(self, drive, purpose="", iteration=-1):
         y = self.inner.play(drive)
-        return 0.4 * y if purpose == "initial" else y
+        return 0.2 * y if purpose == "initial" else y
 
 
 def test_the_default_descends_after_a_rejected_step_on_a_plant_where_a_full_step_overshoots():
@@ -158,3 +159,60 @@ def test_unknown_zoo_names_are_refused_in_one_line():
     assert ZOO["full-vehicle"] is not None
     with pytest.raises(ValueError, match="nope"):
         make_zoo_rig("nope")
+
+
+def test_trusted_gains_are_the_geometric_mean_with_the_model_and_keep_no_descent():
+    from ilc_drivefile.core.ilc import trusted_gains
+    np.testing.assert_allclose(trusted_gains(np.array([4.0, 0.25]), 0.5), [2.0, 0.5])
+    np.testing.assert_allclose(trusted_gains(np.array([4.0, 0.25]), 0.0), [1.0, 1.0])
+    g = np.array([4.0 * np.exp(0.4j), 0.0, -0.5 + 0.1j])
+    t = trusted_gains(g, 0.5)
+    np.testing.assert_allclose(t[0], 2.0 * np.exp(0.2j))
+    assert t[1] == 0.0 and t[2] == g[2]                       # "no descent" is never made a step
+    np.testing.assert_allclose(trusted_gains(np.array([-0.3, 1.7]), 0.5), [-0.3, np.sqrt(1.7)])
+    assert trusted_gains(g, 1.0) is not None and np.array_equal(trusted_gains(g, 1.0), g)
+
+
+class ScaledInitial(MisleadingInitial):
+    """The misleading rig with the initial playout read at ``factor`` of the truth."""
+
+    def __init__(self, factor: float) -> None:
+        super().__init__()
+        self.factor = factor
+
+    def play(self, drive, purpose="", iteration=-1):
+        y = self.inner.play(drive)
+        return self.factor * y if purpose == "initial" else y
+
+
+def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust():
+    """Per band, the first step's drive is alpha_b^t Z r: the gains the initial pair measured
+    (about 1.6: the initial playout reads 62.5 %) shrunk in log space by ``initial_trust``."""
+    from ilc_drivefile.core.ilc import band_lines
+    target = road_like_target(seconds=8.0)
+    first, u0 = {}, None
+    for trust in (1.0, 0.5, 0.0):
+        opt = replace(QNILC_PRESETS[DEFAULT_PRESET], initial_trust=trust)
+        res = run_campaign(ScaledInitial(0.625), target, _small(max_iterations=1, qnilc=opt), keep_histories=True)
+        first[trust], u0 = res.iterations[1].drive, res.iterations[0].drive
+    n = u0.shape[0]
+    bands = band_lines(n, res.sample_rate, list(opt.gain_bands))
+    d0 = np.fft.rfft(u0, axis=0) / res.config.initial_level          # Z r (tapered): u0 = level Z r
+    spec = {t: np.fft.rfft(d, axis=0) for t, d in first.items()}
+    strong = np.abs(d0).sum(axis=1) > 1e-3 * np.abs(d0).sum(axis=1).max()
+    strong[0] = False                                                  # the mean: a real line
+    for b in range(int(bands.max()) + 1):
+        lines = (bands == b) & strong
+        if not lines.any():
+            continue
+        ratio = {t: spec[t][lines] / d0[lines] for t in spec}
+        alpha = np.median(ratio[1.0].real) + 1j * np.median(ratio[1.0].imag)
+        assert 1.4 < abs(alpha) < 1.8                                  # the misleading 1/0.625
+        np.testing.assert_allclose(ratio[1.0], alpha, rtol=1e-6)       # one complex gain per band
+        np.testing.assert_allclose(ratio[0.5], np.sqrt(abs(alpha)) * np.exp(0.5j * np.angle(alpha)), rtol=1e-6)
+        np.testing.assert_allclose(ratio[0.0], 1.0, rtol=1e-6)
+
+
+def test_the_default_preset_trusts_the_initial_playout_halfway():
+    assert QNILC_PRESETS[DEFAULT_PRESET].initial_trust == 0.5
+    assert QNILC_PRESETS["fast"].initial_trust == 1.0 and QNILC_PRESETS["paper"].initial_trust == 1.0

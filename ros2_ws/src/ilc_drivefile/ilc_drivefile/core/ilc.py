@@ -365,6 +365,28 @@ def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.nda
     return played * np.where(ok, num / np.where(ok, den, 1.0), glob)
 
 
+def trusted_gains(gains: np.ndarray, trust: float) -> np.ndarray:
+    """Gains shrunk towards the model's gain 1 in log space: alpha^t (|alpha|^t at t arg alpha).
+
+    Used for the first step's gain from the initial playout (``QnilcOptions.initial_trust``):
+    a pair measured below the target level, as the identification is.
+
+    ``trust`` 1 returns the gains, 0 ones, 0.5 the geometric mean of the two. Only gains that
+    step forwards (positive, or a positive real part) are shrunk; the others are returned as
+    they are, so a measured "no descent" is never turned into a step.
+    """
+    t = float(trust)
+    gains = np.asarray(gains)
+    if t == 1.0:
+        return gains
+    forwards = np.real(gains) > 0
+    mag = np.where(forwards, np.abs(gains), 1.0)
+    shrunk = np.power(mag, t)
+    if np.iscomplexobj(gains):
+        shrunk = shrunk * np.exp(1j * t * np.angle(np.where(forwards, gains, 1.0)))
+    return np.where(forwards, shrunk, gains)
+
+
 def apply_gains(direction: np.ndarray, gains: np.ndarray, *, mode: str,
                 band_index: np.ndarray | None = None) -> np.ndarray:
     """The drive step alpha * d for the gains of :func:`gains_from_pair` (eq 14 with alpha per mode).

@@ -30,7 +30,8 @@ preset              what makes it hard
 ``reference``       the kind of rig a user measured: hardening bump stop, load-dependent
                     longitudinal gain (a small longitudinal piston near its pressure capacity),
                     weak cross-coupling, low noise
-``full-vehicle``    reserved: the 12-channel full vehicle (another issue); not built here
+``full-vehicle``    the 12-channel full vehicle (:class:`~.vehicle.FullVehicleRig`): four snubbing,
+                    bump-stopped corners coupled through the body; its own 12-channel target
 ==================  ==========================================================================
 """
 from __future__ import annotations

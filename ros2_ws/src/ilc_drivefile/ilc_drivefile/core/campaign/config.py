@@ -116,6 +116,12 @@ class QnilcOptions:
         ``adaptive``: skip the estimating playout when |alpha*/alpha - 1| is below this.
     initial_estimate : bool
         The initial 10 % playout is the first estimating playout (along Z r from rest).
+    initial_trust : float
+        ``initial_estimate``: how far the first step trusts the gains the initial playout
+        measured, 0..1. The step plays alpha^t (for a complex gain |alpha|^t at t arg alpha):
+        1 = as measured (eq 26 on the initial pair), 0 = the model's gain 1, 0.5 their
+        geometric mean. Both the initial playout and the identification are made below the
+        target level, and on the zoo they err in opposite directions (docs/convergence.md).
     second_secant : bool
         The estimating pair updates the impedance too.
     complex_gain : bool
@@ -150,6 +156,7 @@ class QnilcOptions:
     estimating: Estimating = Estimating.ALWAYS
     adaptive_tolerance: float = 0.25
     initial_estimate: bool = False
+    initial_trust: float = 1.0
     second_secant: bool = False
     complex_gain: bool = False
     gain_window_s: float = 2.0
@@ -171,6 +178,7 @@ class QnilcOptions:
         _check("broyden_trust", self.broyden_trust > 0, self.broyden_trust)
         _check("adaptive_tolerance", _finite(self.adaptive_tolerance) and self.adaptive_tolerance > 0,
                self.adaptive_tolerance)
+        _check("initial_trust", _finite(self.initial_trust) and 0 <= self.initial_trust <= 1, self.initial_trust)
         _check("gain_window_s", _finite(self.gain_window_s) and self.gain_window_s > 0, self.gain_window_s)
         _check("max_halvings", isinstance(self.max_halvings, (int, np.integer)) and 0 <= self.max_halvings <= 20,
                self.max_halvings)
@@ -195,7 +203,8 @@ _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, b
 #: QNILC: measured"). ``paper`` is the method as printed; ``complex-band`` is the default: the
 #: ``fast`` schedule (no estimating playouts: the initial playout and then every step measure
 #: the next gain in hindsight) with a complex gain per band (eq 20 takes alpha in C: a gain
-#: and a phase per band 0-1-3-8-16-50 Hz) and backtracking after a rejected step. ``complex``
+#: and a phase per band 0-1-3-8-16-50 Hz), backtracking after a rejected step, and a first
+#: step whose gain is the geometric mean of the initial playout's and the model's. ``complex``
 #: (one complex gain), ``local`` (a gain per time window, :mod:`.localgain`) and ``secant``
 #: (the multisecant step, :mod:`.secant`) are what else was tried, kept as options.
 QNILC_PRESETS: dict[str, QnilcOptions] = {
@@ -214,7 +223,7 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
     "complex": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, complex_gain=True,
                        backtrack=True),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
-                            complex_gain=True, backtrack=True),
+                            complex_gain=True, backtrack=True, initial_trust=0.5),
 }
 DEFAULT_PRESET = "complex-band"
 

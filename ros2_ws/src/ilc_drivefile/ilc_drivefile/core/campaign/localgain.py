@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..ilc import search_direction
+from ..ilc import search_direction, trusted_gains
 from .context import CampaignContext
 
 
@@ -72,8 +72,9 @@ class LocalGainRule:
         right = np.minimum(self.left + 1, self.windows - 1)
         return (g[:, self.left] * (1.0 - self.frac) + g[:, right] * self.frac).T
 
-    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray) -> np.ndarray:
-        """Hindsight gains g beta (see the module docstring) of a step that played ``played``."""
+    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0) -> np.ndarray:
+        """Hindsight gains g beta (see the module docstring) of a step that played ``played``,
+        shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.ilc.trusted_gains`), then clipped."""
         w2 = self.weights[None, :] ** 2
         num = self._window_sums(increment * error * w2)
         den = self._window_sums(increment * increment * w2)
@@ -88,7 +89,7 @@ class LocalGainRule:
         beta = (num + tau[:, None] * ch[:, None]) / np.maximum(den + tau[:, None], 1e-300)
         beta = np.where((den + tau[:, None]) > 0, beta, glob)
         g = np.broadcast_to(np.asarray(played, dtype=np.float64), self.shape()) * beta
-        return np.clip(np.nan_to_num(g, nan=0.0), 0.0, self.max_gain)
+        return np.clip(trusted_gains(np.nan_to_num(g, nan=0.0), trust), 0.0, self.max_gain)
 
     def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step s = Z (g e) (eq 14, the gain in front of Z), tapered at the record ends."""
