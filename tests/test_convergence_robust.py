@@ -170,6 +170,10 @@ def test_trusted_gains_are_the_geometric_mean_with_the_model_and_keep_no_descent
     np.testing.assert_allclose(t[0], 2.0 * np.exp(0.2j))
     assert t[1] == 0.0 and t[2] == g[2]                       # "no descent" is never made a step
     np.testing.assert_allclose(trusted_gains(np.array([-0.3, 1.7]), 0.5), [-0.3, np.sqrt(1.7)])
+    # at most max_ratio times the measured gain: 0.25 -> 0.5 would be twice the pair's prediction
+    np.testing.assert_allclose(trusted_gains(np.array([0.25, 0.81]), 0.5, max_ratio=1.25), [0.3125, 0.9])
+    c = trusted_gains(np.array([0.25 * np.exp(0.2j)]), 0.5, max_ratio=1.25)
+    np.testing.assert_allclose(c, [0.3125 * np.exp(0.1j)])
     assert trusted_gains(g, 1.0) is not None and np.array_equal(trusted_gains(g, 1.0), g)
 
 
@@ -211,6 +215,25 @@ def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust():
         np.testing.assert_allclose(ratio[1.0], alpha, rtol=1e-6)       # one complex gain per band
         np.testing.assert_allclose(ratio[0.5], np.sqrt(abs(alpha)) * np.exp(0.5j * np.angle(alpha)), rtol=1e-6)
         np.testing.assert_allclose(ratio[0.0], 1.0, rtol=1e-6)
+
+
+def test_a_rig_far_more_responsive_than_its_model_is_not_driven_above_1_25_times_the_target():
+    """The model (an FRF a quarter of the truth, as an old FRF of a stiffer specimen would be)
+    says the rig answers 4 x less than it does: the initial pair measures 0.25, shrunk halfway
+    that would be 0.5 and twice the target; the first step plays 1.25 x 0.25 instead."""
+    from ilc_drivefile.core.campaign import identify
+    target = road_like_target(seconds=8.0)
+    cfg = _small(max_iterations=1)
+    est = identify(benign_linear_rig(noise_pct=0.0), cfg)
+    wrong = replace(est, frf=0.25 * est.frf)
+    res = run_campaign(benign_linear_rig(noise_pct=0.0), target, cfg, estimate=wrong, keep_histories=True)
+    assert res.playouts["rejected"] == 0
+    sec = rig_section(res)
+    u0, u1 = res.iterations[0].drive[sec], res.iterations[1].drive[sec]
+    ratio = float(np.sum(u1 * u0) / np.sum(u0 * u0)) * res.config.initial_level
+    assert ratio == pytest.approx(1.25 * 0.25, rel=0.03)
+    peak = np.max(np.abs(res.iterations[1].response[sec]) / np.max(np.abs(target), axis=0))
+    assert peak < 1.4                                           # about 1.25 x the target, not 2 x
 
 
 def test_the_default_preset_trusts_the_initial_playout_halfway():

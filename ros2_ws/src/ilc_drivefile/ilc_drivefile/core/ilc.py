@@ -365,7 +365,7 @@ def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.nda
     return played * np.where(ok, num / np.where(ok, den, 1.0), glob)
 
 
-def trusted_gains(gains: np.ndarray, trust: float) -> np.ndarray:
+def trusted_gains(gains: np.ndarray, trust: float, max_ratio: float = np.inf) -> np.ndarray:
     """Gains shrunk towards the model's gain 1 in log space: alpha^t (|alpha|^t at t arg alpha).
 
     Used for the first step's gain from the initial playout (``QnilcOptions.initial_trust``):
@@ -373,7 +373,10 @@ def trusted_gains(gains: np.ndarray, trust: float) -> np.ndarray:
 
     ``trust`` 1 returns the gains, 0 ones, 0.5 the geometric mean of the two. Only gains that
     step forwards (positive, or a positive real part) are shrunk; the others are returned as
-    they are, so a measured "no descent" is never turned into a step.
+    they are, so a measured "no descent" is never turned into a step. ``max_ratio`` bounds
+    |shrunk| / |alpha|: the response the pair predicts for the shrunk gain is at most that
+    many times the target (a rig that answers the 10 % playout far more than the model says
+    is not driven far above its target on the first step).
     """
     t = float(trust)
     gains = np.asarray(gains)
@@ -381,9 +384,11 @@ def trusted_gains(gains: np.ndarray, trust: float) -> np.ndarray:
         return gains
     forwards = np.real(gains) > 0
     mag = np.where(forwards, np.abs(gains), 1.0)
-    shrunk = np.power(mag, t)
+    shrunk_mag = np.minimum(np.power(mag, t), float(max_ratio) * mag)
     if np.iscomplexobj(gains):
-        shrunk = shrunk * np.exp(1j * t * np.angle(np.where(forwards, gains, 1.0)))
+        shrunk = shrunk_mag * np.exp(1j * t * np.angle(np.where(forwards, gains, 1.0)))
+    else:
+        shrunk = shrunk_mag
     return np.where(forwards, shrunk, gains)
 
 

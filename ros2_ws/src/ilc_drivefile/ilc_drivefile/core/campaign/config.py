@@ -122,6 +122,10 @@ class QnilcOptions:
         1 = as measured (eq 26 on the initial pair), 0 = the model's gain 1, 0.5 their
         geometric mean. Both the initial playout and the identification are made below the
         target level, and on the zoo they err in opposite directions (docs/convergence.md).
+    initial_overshoot : float
+        ``initial_trust`` < 1: the shrunk first gain is at most this many times the measured
+        one, so the response the initial pair predicts for the first step is at most this
+        many times the target (>= 1).
     second_secant : bool
         The estimating pair updates the impedance too.
     complex_gain : bool
@@ -157,6 +161,7 @@ class QnilcOptions:
     adaptive_tolerance: float = 0.25
     initial_estimate: bool = False
     initial_trust: float = 1.0
+    initial_overshoot: float = 1.25
     second_secant: bool = False
     complex_gain: bool = False
     gain_window_s: float = 2.0
@@ -179,6 +184,8 @@ class QnilcOptions:
         _check("adaptive_tolerance", _finite(self.adaptive_tolerance) and self.adaptive_tolerance > 0,
                self.adaptive_tolerance)
         _check("initial_trust", _finite(self.initial_trust) and 0 <= self.initial_trust <= 1, self.initial_trust)
+        _check("initial_overshoot", isinstance(self.initial_overshoot, (int, float, np.integer, np.floating))
+               and not math.isnan(self.initial_overshoot) and self.initial_overshoot >= 1, self.initial_overshoot)
         _check("gain_window_s", _finite(self.gain_window_s) and self.gain_window_s > 0, self.gain_window_s)
         _check("max_halvings", isinstance(self.max_halvings, (int, np.integer)) and 0 <= self.max_halvings <= 20,
                self.max_halvings)

@@ -72,7 +72,8 @@ class LocalGainRule:
         right = np.minimum(self.left + 1, self.windows - 1)
         return (g[:, self.left] * (1.0 - self.frac) + g[:, right] * self.frac).T
 
-    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0) -> np.ndarray:
+    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0,
+                max_ratio: float = np.inf) -> np.ndarray:
         """Hindsight gains g beta (see the module docstring) of a step that played ``played``,
         shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.ilc.trusted_gains`), then clipped."""
         w2 = self.weights[None, :] ** 2
@@ -89,7 +90,7 @@ class LocalGainRule:
         beta = (num + tau[:, None] * ch[:, None]) / np.maximum(den + tau[:, None], 1e-300)
         beta = np.where((den + tau[:, None]) > 0, beta, glob)
         g = np.broadcast_to(np.asarray(played, dtype=np.float64), self.shape()) * beta
-        return np.clip(trusted_gains(np.nan_to_num(g, nan=0.0), trust), 0.0, self.max_gain)
+        return np.clip(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), 0.0, self.max_gain)
 
     def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step s = Z (g e) (eq 14, the gain in front of Z), tapered at the record ends."""

@@ -5,8 +5,8 @@ One step from the accepted iteration (u_k, y_k):
 1. direction d = Z_k e_k (eqs 13-14), tapered at the record ends;
 2. gains: from an estimating playout u_k + lambda d (eqs 22-26), or without one — the
    initial 10 % playout as first estimate (``initial_estimate``; shrunk towards the model's
-   gain 1 by ``initial_trust``) and afterwards the gain the last step measured in hindsight
-   (``estimating`` adaptive/hindsight);
+   gain 1 by ``initial_trust``, at most ``initial_overshoot`` times the pair's) and afterwards
+   the gain the last step measured in hindsight (``estimating`` adaptive/hindsight);
 3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
    the total error is rejected (counted ``rejected``), Z learns from it, and it is replayed
    with the gain the rejected playout itself measured (at most three plays); with
@@ -61,12 +61,13 @@ class GainRule:
         self.weights = ctx.weights
         self.max_gain = float(max_gain)
 
-    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0) -> np.ndarray:
+    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0,
+                max_ratio: float = np.inf) -> np.ndarray:
         """Gains along a direction from the response change ``increment`` that ``played`` x d caused,
         shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.ilc.trusted_gains`), then clipped."""
         g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
                             complex_gain=self.complex_gain)
-        return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust), self.max_gain)
+        return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), self.max_gain)
 
     def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step alpha d."""
@@ -123,7 +124,8 @@ class QnilcStrategy:
             return
         level = ctx.config.initial_level
         d0 = self._direction(ctx, state, ctx.target_ext)
-        alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]), trust=self.opt.initial_trust)
+        alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]), trust=self.opt.initial_trust,
+                                  max_ratio=self.opt.initial_overshoot)
         self._broyden(state, state.drive, state.response)
         mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, clip_gains(alpha - level, self.opt.max_gain), alpha
 
