@@ -96,7 +96,52 @@ def test_backtracking_halves_the_step_and_stops_only_when_no_descent_exists():
     assert res.playouts["rejected"] == 1 + opt.max_halvings    # the first play, then every halving
     assert [r.iteration for r in res.iterations] == [0]
     size = [float(np.linalg.norm(d - rig.u0)) for d in steps.drives]
+    # the first halving is the classical step 0.5 Z e (the default's fallback), then its halves
+    np.testing.assert_allclose(np.array(size[2:]) / np.array(size[1:-1]), 0.5, rtol=1e-9)
+    assert "classical step 0.5 Z e, halved 3 times" in res.stop_reason
+
+
+def test_the_complex_halving_halves_the_step_itself_without_a_fallback_gain():
+    rig, steps = Reversing(), Steps()
+    opt = replace(QNILC_PRESETS[DEFAULT_PRESET], fallback_gain=0.0)
+    res = run_campaign(rig, road_like_target(seconds=6.0), _small(max_iterations=10, qnilc=opt), steps)
+    assert res.stop_reason.startswith("no descent: the step along Z e, halved 4 times"), res.stop_reason
+    size = [float(np.linalg.norm(d - rig.u0)) for d in steps.drives]
     np.testing.assert_allclose(np.array(size[1:]) / np.array(size[:-1]), 0.5, rtol=1e-9)
+
+
+def _rejected_twice(opt, gains):
+    """A complex-band strategy whose step (``gains`` per band) was rejected and replayed once."""
+    from ilc_drivefile.core.campaign.qnilc import QnilcStrategy
+    from ilc_drivefile.core.campaign.state import CampaignState
+    ctx = make_context(road_like_target(seconds=4.0), CampaignConfig(), 256.0)
+    strategy, state = QnilcStrategy(opt, ctx), CampaignState()
+    state.memory.gains, state.memory.equiv, state.memory.attempts = gains.copy(), gains.copy(), 2
+    return strategy, state
+
+
+def test_the_fallback_drops_the_learned_phases_and_later_halvings_halve_it():
+    opt = QNILC_PRESETS[DEFAULT_PRESET]
+    rotated = 0.9 * np.exp(1j * np.radians([0.0, 40.0, -60.0, 80.0, 10.0]))   # a wrong phase per band
+    strategy, state = _rejected_twice(opt, rotated)
+    strategy._after_rejection(state, hindsight=rotated)
+    mem = state.memory
+    np.testing.assert_array_equal(mem.gains, np.full(5, 0.5 + 0j))          # real: the model's own direction
+    np.testing.assert_array_equal(mem.equiv, mem.gains)
+    assert mem.halvings == 1 and not state.stop_reason
+    strategy._after_rejection(state, hindsight=rotated)
+    np.testing.assert_array_equal(mem.gains, np.full(5, 0.25 + 0j))
+    for _ in range(opt.max_halvings):
+        strategy._after_rejection(state, hindsight=rotated)
+    assert state.stop_reason.startswith("no descent: the classical step 0.5 Z e, halved 3 times"), state.stop_reason
+
+
+def test_real_gains_are_halved_as_before():
+    opt = replace(QNILC_PRESETS["fast-band"], backtrack=True, fallback_gain=0.5)
+    real = np.array([0.9, 0.8, 0.7, 0.6, 0.5])
+    strategy, state = _rejected_twice(opt, real)
+    strategy._after_rejection(state, hindsight=real)
+    np.testing.assert_allclose(state.memory.gains, 0.5 * real)
 
 
 def test_without_backtracking_the_safeguard_stops_after_three_plays():
@@ -239,3 +284,10 @@ def test_a_rig_far_more_responsive_than_its_model_is_not_driven_above_1_25_times
 def test_the_default_preset_trusts_the_initial_playout_halfway():
     assert QNILC_PRESETS[DEFAULT_PRESET].initial_trust == 0.5
     assert QNILC_PRESETS["fast"].initial_trust == 1.0 and QNILC_PRESETS["paper"].initial_trust == 1.0
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), 3.0])
+def test_a_fallback_gain_outside_zero_to_max_gain_is_refused(bad):
+    from ilc_drivefile.core.campaign import QnilcOptions
+    with pytest.raises(ValueError, match="fallback_gain"):
+        QnilcOptions(fallback_gain=bad)

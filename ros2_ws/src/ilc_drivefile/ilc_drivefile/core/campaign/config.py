@@ -142,6 +142,12 @@ class QnilcOptions:
         step halved ``max_halvings`` times still increases the error (no descent along Z e).
     max_halvings : int
         ``backtrack``: how often a step may be halved.
+    fallback_gain : float
+        ``backtrack`` with complex gains: the first halving plays the classical step
+        ``fallback_gain`` x Z e (a real gain in every band, the learned phases dropped) and the
+        later ones halve that; 0 = halve the complex step itself. Halving a step whose phase
+        rotation is wrong never makes it descend; the model's own direction does whenever the
+        model's phase is within 90 degrees of the rig's.
     secant_memory : int
         > 0: the multisecant step (:mod:`.secant`) over the last this many playout pairs.
     secant_ridge : float
@@ -168,6 +174,7 @@ class QnilcOptions:
     local_per_channel: bool = False
     backtrack: bool = False
     max_halvings: int = 4
+    fallback_gain: float = 0.0
     secant_memory: int = 0
     secant_ridge: float = 1e-2
 
@@ -189,6 +196,8 @@ class QnilcOptions:
         _check("gain_window_s", _finite(self.gain_window_s) and self.gain_window_s > 0, self.gain_window_s)
         _check("max_halvings", isinstance(self.max_halvings, (int, np.integer)) and 0 <= self.max_halvings <= 20,
                self.max_halvings)
+        _check("fallback_gain", _finite(self.fallback_gain) and 0 <= self.fallback_gain <= self.max_gain,
+               self.fallback_gain)
         _check("secant_memory", isinstance(self.secant_memory, (int, np.integer)) and 0 <= self.secant_memory <= 32,
                self.secant_memory)
         _check("secant_ridge", _finite(self.secant_ridge) and self.secant_ridge > 0, self.secant_ridge)
@@ -210,8 +219,9 @@ _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, b
 #: QNILC: measured"). ``paper`` is the method as printed; ``complex-band`` is the default: the
 #: ``fast`` schedule (no estimating playouts: the initial playout and then every step measure
 #: the next gain in hindsight) with a complex gain per band (eq 20 takes alpha in C: a gain
-#: and a phase per band 0-1-3-8-16-50 Hz), backtracking after a rejected step, and a first
-#: step whose gain is the geometric mean of the initial playout's and the model's. ``complex``
+#: and a phase per band 0-1-3-8-16-50 Hz), backtracking after a rejected step (from the
+#: classical step 0.5 Z e on), and a first step whose gain is the geometric mean of the
+#: initial playout's and the model's. ``complex``
 #: (one complex gain), ``local`` (a gain per time window, :mod:`.localgain`) and ``secant``
 #: (the multisecant step, :mod:`.secant`) are what else was tried, kept as options.
 QNILC_PRESETS: dict[str, QnilcOptions] = {
@@ -228,9 +238,9 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
     "local": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.LOCAL,
                      backtrack=True),
     "complex": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, complex_gain=True,
-                       backtrack=True),
+                       backtrack=True, fallback_gain=0.5),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
-                            complex_gain=True, backtrack=True, initial_trust=0.5),
+                            complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5),
 }
 DEFAULT_PRESET = "complex-band"
 

@@ -10,9 +10,10 @@ One step from the accepted iteration (u_k, y_k):
 3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
    the total error is rejected (counted ``rejected``), Z learns from it, and it is replayed
    with the gain the rejected playout itself measured (at most three plays); with
-   ``backtrack`` a further rejection halves the step along the same direction, and only a
-   step halved ``max_halvings`` times that still increases the error ends the campaign
-   ("no descent");
+   ``backtrack`` a further rejection halves the step along the same direction (with complex
+   gains and ``fallback_gain``: first the classical step ``fallback_gain`` x Z e, then its
+   halves), and only a step halved ``max_halvings`` times that still increases the error
+   ends the campaign ("no descent");
 4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19).
 
 The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
@@ -225,7 +226,9 @@ class QnilcStrategy:
         pair). Without ``backtrack`` the campaign stops after three plays; with it, a further
         rejection halves the step along the same direction (Armijo backtracking on the total
         error), and only a step halved ``max_halvings`` times that still increases the error
-        ends the campaign: along Z e no descent is measurable.
+        ends the campaign: along Z e no descent is measurable. With complex gains and
+        ``fallback_gain`` the first halving is the classical step ``fallback_gain`` x Z e (real
+        gains, the learned phases dropped) and the later ones halve that.
         """
         mem = state.memory
         assert mem.gains is not None and mem.equiv is not None
@@ -242,10 +245,17 @@ class QnilcStrategy:
                 mem.equiv = mem.equiv * hindsight / np.where(positive(mem.gains), mem.gains, 1.0)
                 mem.gains = hindsight
             return
+        fallback = self.opt.fallback_gain > 0 and np.iscomplexobj(mem.gains)
         if mem.halvings >= self.opt.max_halvings:
             mem.pending = ""
-            state.finish(f"no descent: the step along Z e, halved {mem.halvings} times, still increased the error")
+            what = (f"the classical step {self.opt.fallback_gain:g} Z e, halved {mem.halvings - 1} times"
+                    if fallback and mem.halvings > 0 else f"the step along Z e, halved {mem.halvings} times")
+            state.finish(f"no descent: {what}, still increased the error")
             return
         mem.halvings += 1
+        if mem.halvings == 1 and fallback:
+            real = np.full(mem.gains.shape, self.opt.fallback_gain, dtype=mem.gains.dtype)
+            mem.gains, mem.equiv = real, mem.equiv - mem.gains + real     # the classical step, phases dropped
+            return
         mem.gains, mem.equiv = 0.5 * mem.gains, 0.5 * mem.equiv
 
