@@ -291,3 +291,16 @@ def test_a_fallback_gain_outside_zero_to_max_gain_is_refused(bad):
     from ilc_drivefile.core.campaign import QnilcOptions
     with pytest.raises(ValueError, match="fallback_gain"):
         QnilcOptions(fallback_gain=bad)
+
+
+def test_a_band_whose_hindsight_gain_collapsed_to_zero_is_retried_at_the_fallback_gain():
+    opt = QNILC_PRESETS[DEFAULT_PRESET]
+    prior = np.array([0.0, 0.0, 0.7 * np.exp(0.3j), 0.9, -0.2 + 0.1j])       # two dropped, one backwards
+    strategy, _ = _rejected_twice(opt, prior)
+    retried = strategy._retry_dropped_bands(prior)
+    np.testing.assert_array_equal(retried, [0.5, 0.5, prior[2], prior[3], 0.5])
+    assert retried.dtype == prior.dtype
+    off, _ = _rejected_twice(replace(opt, fallback_gain=0.0), prior)
+    np.testing.assert_array_equal(off._retry_dropped_bands(prior), prior)          # as before: dropped for good
+    real = np.array([0.0, 0.6, 0.8, 0.9, 0.7])
+    np.testing.assert_array_equal(strategy._retry_dropped_bands(real), real)       # real gains: unchanged

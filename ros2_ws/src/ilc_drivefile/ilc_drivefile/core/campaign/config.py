@@ -143,11 +143,13 @@ class QnilcOptions:
     max_halvings : int
         ``backtrack``: how often a step may be halved.
     fallback_gain : float
-        ``backtrack`` with complex gains: the first halving plays the classical step
-        ``fallback_gain`` x Z e (a real gain in every band, the learned phases dropped) and the
-        later ones halve that; 0 = halve the complex step itself. Halving a step whose phase
-        rotation is wrong never makes it descend; the model's own direction does whenever the
-        model's phase is within 90 degrees of the rig's.
+        With complex gains, the classical gain played where the measured gains give no step:
+        with ``backtrack`` the first halving plays ``fallback_gain`` x Z e (a real gain in every
+        band, the learned phases dropped) and the later ones halve that; a band whose hindsight
+        gain collapsed to zero plays it on the next step. 0 = neither: the complex step itself is
+        halved, a band at zero stays there. Halving a step whose phase rotation is wrong never
+        makes it descend; the model's own direction does whenever the model's phase is within
+        90 degrees of the rig's.
     secant_memory : int
         > 0: the multisecant step (:mod:`.secant`) over the last this many playout pairs.
     secant_ridge : float

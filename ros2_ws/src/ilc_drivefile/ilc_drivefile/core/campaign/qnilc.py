@@ -214,10 +214,22 @@ class QnilcStrategy:
         confirmed = bool(np.all(np.abs(ratio - 1.0) < self.opt.adaptive_tolerance))
         keep = (self.opt.estimating is Estimating.HINDSIGHT
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
-        mem.prior = clip_gains(mem.equiv * ratio, self.opt.max_gain) if keep else None
+        mem.prior = self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)) if keep else None
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
+
+    def _retry_dropped_bands(self, prior: np.ndarray) -> np.ndarray:
+        """Complex gains with ``fallback_gain``: a band whose hindsight gain collapsed to zero
+        (no descent measured in it) plays the classical gain ``fallback_gain`` on the next step.
+
+        A band played at gain 0 measures a hindsight ratio of 0 again, so without this it would
+        never be corrected again, although on a nonlinear rig its measured response change is
+        often the other bands' by-products (a bump stop's low-frequency force), not its own.
+        """
+        if self.opt.fallback_gain <= 0 or not np.iscomplexobj(prior):
+            return prior
+        return np.where(positive(prior), prior, self.opt.fallback_gain).astype(prior.dtype)
 
     def _after_rejection(self, state: CampaignState, hindsight: np.ndarray) -> None:
         """The safeguard rejected a step: replay it with the gains it measured, or backtrack.
