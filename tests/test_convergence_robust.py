@@ -293,6 +293,13 @@ def test_a_fallback_gain_outside_zero_to_max_gain_is_refused(bad):
         QnilcOptions(fallback_gain=bad)
 
 
+@pytest.mark.parametrize("bad", [(0.6, 0.3), (0.2, 1.5), (0.5,), (float("nan"), 0.6), "0.3"])
+def test_a_coherence_trust_that_is_not_lo_below_hi_in_zero_to_one_is_refused(bad):
+    from ilc_drivefile.core.campaign import QnilcOptions
+    with pytest.raises(ValueError, match="coherence_trust"):
+        QnilcOptions(coherence_trust=bad)
+
+
 def test_a_band_whose_hindsight_gain_collapsed_to_zero_is_retried_at_the_fallback_gain():
     opt = QNILC_PRESETS[DEFAULT_PRESET]
     prior = np.array([0.0, 0.0, 0.7 * np.exp(0.3j), 0.9, -0.2 + 0.1j])       # two dropped, one backwards
@@ -304,3 +311,36 @@ def test_a_band_whose_hindsight_gain_collapsed_to_zero_is_retried_at_the_fallbac
     np.testing.assert_array_equal(off._retry_dropped_bands(prior), prior)          # as before: dropped for good
     real = np.array([0.0, 0.6, 0.8, 0.9, 0.7])
     np.testing.assert_array_equal(strategy._retry_dropped_bands(real), real)       # real gains: unchanged
+
+
+def test_band_coherence_is_one_where_the_step_explains_the_error_and_small_where_it_does_not():
+    from ilc_drivefile.core.ilc import band_lines, filter_by_lines, gains_from_pair
+    n, fs = 4096, 256.0
+    rng = np.random.default_rng(11)
+    bands = band_lines(n, fs, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])
+    e = rng.standard_normal((n, 3))
+    lines = np.where(bands == 2, 1.0, 0.0)                           # 3-8 Hz: the error itself, rotated 30 deg
+    explained = filter_by_lines(e, lines * 0.8 * np.exp(0.5j))
+    unrelated = filter_by_lines(rng.standard_normal((n, 3)), np.where(bands >= 0, 1.0, 0.0) * (bands != 2))
+    w = np.array([1.0, 0.5, 2.0])
+    g, rho = gains_from_pair(e, explained + unrelated, np.array([0.6]), w, mode="band", band_index=bands,
+                             complex_gain=True, return_coherence=True)
+    assert rho[2] == pytest.approx(1.0, abs=1e-9)
+    assert g[2] == pytest.approx(0.6 / (0.8 * np.exp(0.5j)), rel=1e-9)    # eq 20: scale and phase undone
+    assert np.all(rho[[0, 1, 3, 4]] < 0.2), rho                        # independent noise explains little
+    assert np.all((rho >= 0) & (rho <= 1))
+    with pytest.raises(ValueError):
+        gains_from_pair(e, explained, np.array([0.6]), w, mode="band", band_index=bands, return_coherence=True)
+
+
+def test_the_next_gain_moves_towards_the_fallback_gain_as_the_coherence_falls():
+    opt = QNILC_PRESETS[DEFAULT_PRESET]
+    assert opt.coherence_shrink and opt.fallback_gain == 0.5
+    prior = np.array([1.2, 0.9 * np.exp(0.4j), 0.3, 0.8, 1.0 + 0j])
+    strategy, _ = _rejected_twice(opt, prior)
+    assert opt.coherence_trust == (0.3, 0.6)
+    rho = np.array([1.0, 0.0, 0.45, 0.3, 0.6])      # trusted, classical, halfway, classical, trusted
+    np.testing.assert_allclose(strategy._towards_fallback(prior, rho), [1.2, 0.5, 0.4, 0.5, 1.0])
+    off, _ = _rejected_twice(replace(opt, coherence_shrink=False), prior)
+    np.testing.assert_array_equal(off._towards_fallback(prior, rho), prior)
+    np.testing.assert_array_equal(strategy._towards_fallback(prior, None), prior)   # real gains: no coherence

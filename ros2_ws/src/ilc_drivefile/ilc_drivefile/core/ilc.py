@@ -251,7 +251,8 @@ class RecordDifference:
 
 
 def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
-                    mode: str, band_index: np.ndarray | None = None, complex_gain: bool = False) -> np.ndarray:
+                    mode: str, band_index: np.ndarray | None = None, complex_gain: bool = False,
+                    return_coherence: bool = False) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
     """Optimal gains along a direction from one measured pair (eq 26, generalised).
 
     ``increment`` is the response change caused by the drive change ``played_gain`` * d
@@ -269,10 +270,15 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     ``complex_gain`` (modes ``global`` and ``band``): the gain is the complex minimiser of eq 20
     (the paper takes alpha in C), alpha = played <DY, E> / <DY, DY> over the band's positive
     FFT lines with the complex inner product: it scales and rotates the step's phase per band,
-    exact for a linear rig whose model is wrong by a gain and a phase per band.
+    exact for a linear rig whose model is wrong by a gain and a phase per band;
+    ``return_coherence`` (complex gains only) also returns each band's squared coherence rho_b
+    (:func:`_complex_gains`), how much of the band's error the played pair explains.
     """
     if complex_gain:
-        return _complex_gains(error, increment, played_gain, weights, mode=mode, band_index=band_index)
+        return _complex_gains(error, increment, played_gain, weights, mode=mode, band_index=band_index,
+                              return_coherence=return_coherence)
+    if return_coherence:
+        raise ValueError("return_coherence needs complex_gain")
     if isinstance(error, TrackingError):
         error = np.asarray(error)
     w = np.asarray(weights, dtype=np.float64)
@@ -289,7 +295,7 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     if mode == "band":
         if band_index is None:
             raise ValueError("band mode needs band_index")
-        num, den, tot, _ = _band_sums(increment, error, w, band_index)
+        num, den, _, tot, _ = _band_sums(increment, error, w, band_index)
         num = num.real
         p = np.broadcast_to(played, (den.size,))
         ok = den > 1e-6 * tot
@@ -298,9 +304,10 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
 
 
 def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
-               lines: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """Per FFT line l < ``lines``: sum_c w_c^2 conj(dE_c) E_c (complex) and sum_c w_c^2 |dE_c|^2,
-    and the latter summed over every line of the record (the bands' energy reference).
+               lines: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Per FFT line l < ``lines``: sum_c w_c^2 conj(dE_c) E_c (complex), sum_c w_c^2 |dE_c|^2 and
+    sum_c w_c^2 |E_c|^2, and the second summed over every line of the record (the bands'
+    energy reference).
 
     Spectra on the first ``lines`` lines only (default all; :func:`.spectra.inband_spectrum`);
     the sum over all lines comes from the samples by Parseval (one-sided: (n sum x^2 + |X_0|^2
@@ -314,6 +321,7 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
     known = None if lazy else MEMO.get(error, lines)         # the target's, when it is the error
     num = np.zeros(lines, dtype=np.complex128)
     den = np.zeros(lines)
+    eng = np.zeros(lines)
     for c in range(0, error.shape[1], GROUP):
         g = slice(c, c + GROUP)
         if known is not None:
@@ -323,35 +331,41 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
         d = de[:, g]
         num += (d.conj() * ee) @ w2[g]
         den += (d.real ** 2 + d.imag ** 2) @ w2[g]
+        eng += (ee.real ** 2 + ee.imag ** 2) @ w2[g]
     nyq = (increment[0::2].sum(axis=0) - increment[1::2].sum(axis=0)) ** 2 if n % 2 == 0 else 0.0
     per_channel = 0.5 * (n * np.einsum("ij,ij->j", increment, increment) + increment.sum(axis=0) ** 2 + nyq)
-    return num, den, float(per_channel @ w2)
+    return num, den, eng, float(per_channel @ w2)
 
 
 def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weights: np.ndarray,
-               band_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, complex]:
-    """Per band b: sum over its lines of :func:`_line_sums`' complex numerator and its
-    denominator; the all-lines energy reference; and the global complex gain over every
-    band's lines (what a band without energy falls back to)."""
+               band_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, complex]:
+    """Per band b: sum over its lines of :func:`_line_sums`' complex numerator, its
+    denominator and the error energy; the all-lines energy reference; and the global complex
+    gain over every band's lines (what a band without energy falls back to)."""
     used = np.flatnonzero(band_index >= 0)
     lines = int(used[-1]) + 1 if used.size else 0
-    num_l, den_l, tot = _line_sums(increment, error, weights, lines)
+    num_l, den_l, eng_l, tot = _line_sums(increment, error, weights, lines)
     bi = band_index[:lines]
     sel = bi >= 0
     nb = int(band_index.max()) + 1
     glob_den = float(den_l[sel].sum())
     glob = complex(num_l[sel].sum()) / glob_den if glob_den > 0 else 0.0
     den = np.bincount(bi[sel], weights=den_l[sel], minlength=nb)
+    eng = np.bincount(bi[sel], weights=eng_l[sel], minlength=nb)
     num = (np.bincount(bi[sel], weights=num_l[sel].real, minlength=nb)
            + 1j * np.bincount(bi[sel], weights=num_l[sel].imag, minlength=nb))
-    return num, den, tot, glob
+    return num, den, eng, tot, glob
 
 
 def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
-                   mode: str, band_index: np.ndarray | None) -> np.ndarray:
+                   mode: str, band_index: np.ndarray | None,
+                   return_coherence: bool = False) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
     """Complex gains per band (one band for ``global``): the complex line search of eq 20-21.
 
     Per-line sums on the bands' lines only (:func:`_line_sums`), gathered by ``bincount``.
+    With ``return_coherence`` also rho_b = |<DY, E>_b|^2 / (<DY, DY>_b <E, E>_b) in [0, 1]:
+    the fraction of the band's error energy that the best gain along the step removes (the
+    squared coherence of the response change with the error; 0 for a band without energy).
     """
     w = np.asarray(weights, dtype=np.float64)
     total_lines = increment.shape[0] // 2 + 1
@@ -359,10 +373,15 @@ def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.nda
         band_index = np.zeros(total_lines, dtype=np.int64)
     elif mode != "band" or band_index is None:
         raise ValueError("complex gains need mode 'global' or 'band' (with band_index)")
-    num, den, tot, glob = _band_sums(increment, error, w, band_index)
+    num, den, eng, tot, glob = _band_sums(increment, error, w, band_index)
     played = np.broadcast_to(np.asarray(played_gain).reshape(-1), (den.size,))
     ok = den > 1e-6 * tot
-    return played * np.where(ok, num / np.where(ok, den, 1.0), glob)
+    gains = played * np.where(ok, num / np.where(ok, den, 1.0), glob)
+    if not return_coherence:
+        return gains
+    prod = den * eng
+    coherence = np.where(ok & (prod > 0), np.abs(num) ** 2 / np.where(prod > 0, prod, 1.0), 0.0)
+    return gains, np.clip(coherence, 0.0, 1.0)
 
 
 def trusted_gains(gains: np.ndarray, trust: float, max_ratio: float = np.inf) -> np.ndarray:

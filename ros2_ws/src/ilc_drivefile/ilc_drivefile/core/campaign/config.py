@@ -150,6 +150,16 @@ class QnilcOptions:
         halved, a band at zero stays there. Halving a step whose phase rotation is wrong never
         makes it descend; the model's own direction does whenever the model's phase is within
         90 degrees of the rig's.
+    coherence_shrink : bool
+        Complex gains with ``fallback_gain``: the next step's gain in band b is
+        w_b x (its hindsight gain) + (1 - w_b) x ``fallback_gain``, with w_b rising linearly
+        from 0 to 1 as rho_b goes through ``coherence_trust``; rho_b is the squared coherence of
+        the played step's response change with the error in that band (the fraction of the
+        band's error the best gain along the step removes): where the pair explains little,
+        its gain and phase are mostly noise.
+    coherence_trust : tuple of float
+        ``coherence_shrink``: (lo, hi), 0 <= lo < hi <= 1: at rho_b <= lo the classical
+        ``fallback_gain``, at rho_b >= hi the hindsight gain as measured.
     secant_memory : int
         > 0: the multisecant step (:mod:`.secant`) over the last this many playout pairs.
     secant_ridge : float
@@ -177,6 +187,8 @@ class QnilcOptions:
     backtrack: bool = False
     max_halvings: int = 4
     fallback_gain: float = 0.0
+    coherence_shrink: bool = False
+    coherence_trust: tuple[float, float] = (0.3, 0.6)
     secant_memory: int = 0
     secant_ridge: float = 1e-2
 
@@ -185,6 +197,10 @@ class QnilcOptions:
         object.__setattr__(self, "gain_mode", _enum(GainMode, "gain_mode", self.gain_mode))
         object.__setattr__(self, "estimating", _enum(Estimating, "estimating", self.estimating))
         object.__setattr__(self, "gain_bands", tuple(float(b) for b in self.gain_bands))
+        ct = self.coherence_trust
+        _check("coherence_trust", isinstance(ct, (tuple, list)) and len(ct) == 2 and all(map(_finite, ct))
+               and 0 <= ct[0] < ct[1] <= 1, ct)
+        object.__setattr__(self, "coherence_trust", (float(ct[0]), float(ct[1])))
         _check("step", _finite(self.step) and 0 < self.step <= 1, self.step)
         _check("max_gain", _finite(self.max_gain) and self.max_gain > 0, self.max_gain)
         _check("broyden_min_energy", _finite(self.broyden_min_energy) and 0 <= self.broyden_min_energy < 1,
@@ -242,7 +258,8 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
     "complex": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, complex_gain=True,
                        backtrack=True, fallback_gain=0.5),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
-                            complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5),
+                            complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5,
+                            coherence_shrink=True),
 }
 DEFAULT_PRESET = "complex-band"
 

@@ -66,9 +66,21 @@ class GainRule:
                 max_ratio: float = np.inf) -> np.ndarray:
         """Gains along a direction from the response change ``increment`` that ``played`` x d caused,
         shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.ilc.trusted_gains`), then clipped."""
-        g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
-                            complex_gain=self.complex_gain)
-        return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), self.max_gain)
+        return self.measure_with_coherence(error, increment, played, trust, max_ratio)[0]
+
+    def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
+                               trust: float = 1.0, max_ratio: float = np.inf) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`measure` and, for complex gains, each band's squared coherence rho_b of the
+        response change with the error (``gains_from_pair(..., return_coherence=True)``); None
+        for real gains."""
+        rho = None
+        if self.complex_gain:
+            g, rho = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value,
+                                     band_index=self.band_index, complex_gain=True, return_coherence=True)
+        else:
+            g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value,
+                                band_index=self.band_index)
+        return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), self.max_gain), rho
 
     def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step alpha d."""
@@ -201,7 +213,8 @@ class QnilcStrategy:
         assert mem.equiv is not None
         dy = response - state.response
         e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        hindsight = self.rule.measure(e, dy, mem.gains)
+        hindsight, coherence = (self.rule.measure_with_coherence(e, dy, mem.gains) if isinstance(self.rule, GainRule)
+                                else (self.rule.measure(e, dy, mem.gains), None))
         del e                                                                        # freed before eq 19
         mem.attempts += 1
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
@@ -214,7 +227,8 @@ class QnilcStrategy:
         confirmed = bool(np.all(np.abs(ratio - 1.0) < self.opt.adaptive_tolerance))
         keep = (self.opt.estimating is Estimating.HINDSIGHT
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
-        mem.prior = self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)) if keep else None
+        mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
+                                            coherence) if keep else None)
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
@@ -230,6 +244,22 @@ class QnilcStrategy:
         if self.opt.fallback_gain <= 0 or not np.iscomplexobj(prior):
             return prior
         return np.where(positive(prior), prior, self.opt.fallback_gain).astype(prior.dtype)
+
+    def _towards_fallback(self, prior: np.ndarray, coherence: np.ndarray | None) -> np.ndarray:
+        """``coherence_shrink``: the next gain w_b x hindsight + (1 - w_b) x ``fallback_gain``.
+
+        rho_b, the squared coherence of the played step's response change with the error in
+        band b, is the fraction of that band's error the best gain along the step would have
+        removed: high (0.7-0.99 on healthy steps) the pair supports its hindsight gain, low
+        (late in a campaign on a nonlinear rig, where the band's response change is mostly the
+        other bands' by-products or noise) its gain and phase are noise, and the classical gain
+        is the safer estimate. w_b rises linearly from 0 to 1 across ``coherence_trust``.
+        """
+        if not self.opt.coherence_shrink or coherence is None or self.opt.fallback_gain <= 0:
+            return prior
+        lo, hi = self.opt.coherence_trust
+        w = np.clip((coherence - lo) / (hi - lo), 0.0, 1.0)
+        return (w * prior + (1.0 - w) * self.opt.fallback_gain).astype(prior.dtype)
 
     def _after_rejection(self, state: CampaignState, hindsight: np.ndarray) -> None:
         """The safeguard rejected a step: replay it with the gains it measured, or backtrack.
