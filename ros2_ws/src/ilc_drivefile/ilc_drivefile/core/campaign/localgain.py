@@ -92,6 +92,11 @@ class LocalGainRule:
         g = np.broadcast_to(np.asarray(played, dtype=np.float64), self.shape()) * beta
         return np.clip(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), 0.0, self.max_gain)
 
+    def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
+                               trust: float = 1.0, max_ratio: float = np.inf) -> tuple[np.ndarray, None]:
+        """:meth:`measure`, and no coherence (the real window gains have none; see ``GainRule``)."""
+        return self.measure(error, increment, played, trust, max_ratio), None
+
     def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step s = Z (g e) (eq 14, the gain in front of Z), tapered at the record ends."""
         return search_direction(impedance, self.signal(gains) * direction) * self.taper[:, None]  # type: ignore[arg-type]

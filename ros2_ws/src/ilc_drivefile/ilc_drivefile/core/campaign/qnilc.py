@@ -213,8 +213,7 @@ class QnilcStrategy:
         assert mem.equiv is not None
         dy = response - state.response
         e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        hindsight, coherence = (self.rule.measure_with_coherence(e, dy, mem.gains) if isinstance(self.rule, GainRule)
-                                else (self.rule.measure(e, dy, mem.gains), None))
+        hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains)
         del e                                                                        # freed before eq 19
         mem.attempts += 1
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
