@@ -101,7 +101,9 @@ class QnilcOptions:
         Reject a step that increases the total error, learn from it, replay it with the gain
         the rejected playout measured.
     broyden : bool
-        Update the impedance with Broyden's method (eq 19) after every step.
+        Update the impedance with Broyden's method (eq 19) after every step (off in the
+        default ``complex-band``: there the band gains do the learning, see
+        :data:`QNILC_PRESETS`).
     broyden_min_energy : float
         Skip lines whose drive-step energy is below this fraction of the largest line's.
     broyden_trust : float
@@ -238,8 +240,11 @@ _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, b
 #: ``fast`` schedule (no estimating playouts: the initial playout and then every step measure
 #: the next gain in hindsight) with a complex gain per band (eq 20 takes alpha in C: a gain
 #: and a phase per band 0-1-3-8-16-50 Hz), backtracking after a rejected step (from the
-#: classical step 0.5 Z e on), and a first step whose gain is the geometric mean of the
-#: initial playout's and the model's. ``complex``
+#: classical step 0.5 Z e on), a first step whose gain is the geometric mean of the
+#: initial playout's and the model's, and no Broyden update: Z stays the identified model
+#: (measured on 168 zoo, variant and road cases: never slower without it, faster on 13; with it
+#: a sharp mode's per-line secants, smeared by the record's leakage, corrupt Z there and a linear
+#: rig with a zeta = 0.005 mode took 12 playouts against classical 0.625's 7). ``complex``
 #: (one complex gain), ``local`` (a gain per time window, :mod:`.localgain`) and ``secant``
 #: (the multisecant step, :mod:`.secant`) are what else was tried, kept as options.
 QNILC_PRESETS: dict[str, QnilcOptions] = {
@@ -259,7 +264,7 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
                        backtrack=True, fallback_gain=0.5),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
                             complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5,
-                            coherence_shrink=True),
+                            coherence_shrink=True, broyden=False),
 }
 DEFAULT_PRESET = "complex-band"
 

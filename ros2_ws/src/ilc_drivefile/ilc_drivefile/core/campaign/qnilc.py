@@ -8,13 +8,14 @@ One step from the accepted iteration (u_k, y_k):
    gain 1 by ``initial_trust``, at most ``initial_overshoot`` times the pair's) and afterwards
    the gain the last step measured in hindsight (``estimating`` adaptive/hindsight);
 3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
-   the total error is rejected (counted ``rejected``), Z learns from it, and it is replayed
+   the total error is rejected (counted ``rejected``), Z learns from it (with ``broyden``), and it is replayed
    with the gain the rejected playout itself measured (at most three plays); with
    ``backtrack`` a further rejection halves the step along the same direction (with complex
    gains and ``fallback_gain``: first the classical step ``fallback_gain`` x Z e, then its
    halves), and only a step halved ``max_halvings`` times that still increases the error
    ends the campaign ("no descent");
-4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19).
+4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19), where
+   ``broyden`` is set (every preset but the default ``complex-band``).
 
 The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
 (a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`.
