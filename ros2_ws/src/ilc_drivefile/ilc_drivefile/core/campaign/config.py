@@ -242,7 +242,7 @@ _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, b
 #: and a phase per band 0-1-3-8-16-50 Hz), backtracking after a rejected step (from the
 #: classical step 0.5 Z e on), a first step whose gain is the geometric mean of the
 #: initial playout's and the model's, and no Broyden update: Z stays the identified model
-#: (measured on 177 zoo, variant and road cases: never slower without it, faster on 19; with it
+#: (measured on 183 zoo, variant and road cases: faster without it on 20, slower on 1; with it
 #: a sharp mode's per-line secants, smeared by the record's leakage, corrupt Z there and a linear
 #: rig with a zeta = 0.005 mode took 12 playouts against classical 0.625's 7). ``complex``
 #: (one complex gain), ``local`` (a gain per time window, :mod:`.localgain`) and ``secant``
