@@ -356,20 +356,19 @@ def test_on_a_sharp_mode_the_default_keeps_the_identified_model_and_keeps_up_wit
     corrupts Z there. The default does not update Z and needs no more playouts than the fixed
     gain 0.625, the best classical gain on this rig; with Broyden's update it needed 12 against 7."""
     from ilc_drivefile.core.campaign import identify
+    from ilc_drivefile.core.targets import default_target_for
     from rig_sim.core.zoo import resonance_rig
 
+    def rig(seed):
+        return resonance_rig(seed=seed, zeta=0.005, f_mode=11.0)
+
     base = CampaignConfig(max_iterations=12, seed=0)
-    from ilc_drivefile.core.targets import default_target_for
-    target = default_target_for(resonance_rig(seed=0, zeta=0.005, f_mode=11.0).response_channels).data
-    est = identify(resonance_rig(seed=0, zeta=0.005, f_mode=11.0), base)
+    target = default_target_for(rig(0).response_channels).data
+    est = identify(rig(0), base)
     assert QNILC_PRESETS[DEFAULT_PRESET].broyden is False
-    mine = run_campaign(resonance_rig(seed=1, zeta=0.005, f_mode=11.0), target, base, estimate=est)
-    classical = run_campaign(resonance_rig(seed=1, zeta=0.005, f_mode=11.0), target,
-                             replace(base, method="classical", gain=0.625), estimate=est)
-    with_broyden = run_campaign(resonance_rig(seed=1, zeta=0.005, f_mode=11.0), target,
-                                replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], broyden=True)),
-                                estimate=est)
-    p_mine, p_classical, p_broyden = _first_below(mine), _first_below(classical), _first_below(with_broyden)
+    with_broyden = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], broyden=True))
+    p_mine, p_classical, p_broyden = (_first_below(run_campaign(rig(1), target, cfg, estimate=est))
+                                      for cfg in (base, replace(base, method="classical", gain=0.625), with_broyden))
     assert p_mine is not None and p_classical is not None
     assert p_mine <= p_classical, (p_mine, p_classical)
     assert p_broyden is None or p_broyden > p_mine, (p_broyden, p_mine)     # the update is what costs
