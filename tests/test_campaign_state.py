@@ -80,7 +80,7 @@ def test_checkpoint_round_trip_keeps_every_field(tmp_path):
     for f in fields(state):
         x, y = getattr(state, f.name), getattr(a, f.name)
         if f.name == "impedance":
-            np.testing.assert_array_equal(x.lines, y.lines)
+            assert x is None and y is None        # the default never updates Z: not stored, rebuilt
         elif f.name == "estimate":
             np.testing.assert_array_equal(x.frf, y.frf)
         elif isinstance(x, np.ndarray):
@@ -169,3 +169,22 @@ def test_the_suspension_rig_default_campaign_is_the_documented_one():
     est = identify(make_rig("suspension", seed=0), CampaignConfig())
     res = run_campaign(make_rig("suspension", seed=1), default_target().data, estimate=est)
     assert res.converged and res.converged_at == 5 and res.total_playouts == 6
+
+
+def test_the_impedance_is_stored_only_where_the_method_updates_it(tmp_path):
+    """The default (no Broyden update) leaves Z out of the checkpoint; a preset with the update
+    stores it as updated; a campaign resumed from either ends exactly as the uninterrupted one."""
+    target = road_like_target(seconds=4.0)
+    for cfg, stored in ((_small(max_iterations=3, tolerance_pct=0.05), False),
+                        (_small(max_iterations=3, tolerance_pct=0.05, qnilc=QNILC_PRESETS["fast"]), True)):
+        assert cfg.updates_impedance is stored
+        (tmp_path / str(stored)).mkdir()
+        saver = Checkpoints(tmp_path / str(stored), cfg)
+        whole = run_campaign(benign_linear_rig(noise_pct=0.0), target, cfg, saver)
+        with np.load(saver.paths[2], allow_pickle=False) as npz:
+            assert ("impedance.lines" in npz.files) is stored
+        state, config, _ = load_state(saver.paths[2])
+        assert state.phase == "iterate" and (state.impedance is not None) is stored
+        resumed = run_campaign(benign_linear_rig(noise_pct=0.0), target, config, state=state)
+        np.testing.assert_allclose(resumed.iterations[-1].rms_error_pct, whole.iterations[-1].rms_error_pct, rtol=1e-9)
+        np.testing.assert_allclose(resumed.final_drive, whole.final_drive, rtol=0, atol=1e-9)

@@ -355,6 +355,13 @@ class CampaignConfig:
         _check("lead_s", _finite(self.lead_s) and self.lead_s >= 0, self.lead_s)
         _check("seed", isinstance(self.seed, (int, np.integer)) and 0 <= self.seed < 2**63, self.seed)
 
+    @property
+    def updates_impedance(self) -> bool:
+        """Whether the impedance changes after it is built from the identification (QNILC with
+        Broyden's update, eq 19); otherwise it is :func:`~.identify.campaign_impedance` of the
+        estimate throughout, and a checkpoint need not store it."""
+        return self.method == "qnilc" and bool(self.qnilc.broyden)
+
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> "CampaignConfig":
         """QNILC with the named preset of :data:`QNILC_PRESETS`; ``overrides`` set other fields."""

@@ -260,6 +260,9 @@ class CampaignRunner:
         self.obs = observer if isinstance(observer, Observers) else Observers(observer)
         self.port = RigPort(self.rig, self.obs)
         st = self.state
+        if st.impedance is None and st.estimate is not None and st.phase not in ("identify", "initial"):
+            # a checkpoint of a method that never updates Z does not store it (state.py)
+            st.impedance = campaign_impedance(st.estimate, self.cfg, self.ctx.sample_rate, self.ctx.num_samples)
         try:
             while not st.done:
                 if st.phase == "identify":

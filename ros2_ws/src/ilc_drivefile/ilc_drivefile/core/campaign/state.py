@@ -1,7 +1,9 @@
 """The one explicit campaign state, and its checkpoint file (one ``.npz``, no pickle).
 
 Everything a campaign needs to continue exactly where it stopped: the phase, the last
-accepted drive and response, the FRF estimate and the impedance as updated, the update
+accepted drive and response, the FRF estimate and the impedance as updated (only where the
+method updates it, ``CampaignConfig.updates_impedance``: otherwise it is rebuilt from the
+estimate, 0.39 GiB less to write per playout at 24 channels x 30 min), the update
 strategy's memory (gains, plans, a step in progress), the playout counters, the RNG state
 and the iteration history. :func:`save_state` writes it atomically (temporary file, fsync,
 rename) as numpy arrays plus one JSON document stored as a byte array; :func:`load_state`
@@ -113,7 +115,7 @@ def state_payload(state: CampaignState, config: CampaignConfig,
                     arrays[f"estimate.{g}"] = getattr(v, g)
                 meta["estimate_averages"] = int(v.averages)
         elif f.name == "impedance":
-            if v is not None:
+            if v is not None and config.updates_impedance:
                 arrays["impedance.lines"] = v.lines
                 meta["impedance_samples"] = int(v.num_samples)
         elif isinstance(v, np.ndarray):
