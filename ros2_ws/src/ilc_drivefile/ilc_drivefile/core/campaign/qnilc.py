@@ -74,13 +74,9 @@ class GainRule:
         """:meth:`measure` and, for complex gains, each band's squared coherence rho_b of the
         response change with the error (``gains_from_pair(..., return_coherence=True)``); None
         for real gains."""
-        rho = None
-        if self.complex_gain:
-            g, rho = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value,
-                                     band_index=self.band_index, complex_gain=True, return_coherence=True)
-        else:
-            g = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value,
-                                band_index=self.band_index)
+        out = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
+                              complex_gain=self.complex_gain, return_coherence=self.complex_gain)
+        g, rho = out if self.complex_gain else (out, None)
         return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), self.max_gain), rho
 
     def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:

@@ -214,11 +214,17 @@ class CampaignRunner:
         self._done(pl)
         self.obs.identification_done(self.state.estimate)
 
+    def _ensure_impedance(self) -> None:
+        """Z of the identification (eq 2) unless the state already has one (a resumed Broyden campaign's)."""
+        st = self.state
+        if st.impedance is None and st.estimate is not None:
+            st.impedance = campaign_impedance(st.estimate, self.cfg, self.ctx.sample_rate, self.ctx.num_samples)
+
     def _initial(self) -> None:
         st, ctx = self.state, self.ctx
         assert st.estimate is not None
-        if st.impedance is None:
-            st.impedance = campaign_impedance(st.estimate, self.cfg, ctx.sample_rate, ctx.num_samples)
+        self._ensure_impedance()
+        assert st.impedance is not None
         ctx.hold_target_spectrum(st.impedance.lines.shape[0])   # for u0 and the strategy's start
         try:
             self._initial_playout()
@@ -260,9 +266,8 @@ class CampaignRunner:
         self.obs = observer if isinstance(observer, Observers) else Observers(observer)
         self.port = RigPort(self.rig, self.obs)
         st = self.state
-        if st.impedance is None and st.estimate is not None and st.phase not in ("identify", "initial"):
-            # a checkpoint of a method that never updates Z does not store it (state.py)
-            st.impedance = campaign_impedance(st.estimate, self.cfg, self.ctx.sample_rate, self.ctx.num_samples)
+        if st.phase not in ("identify", "initial"):
+            self._ensure_impedance()      # a checkpoint of a method that never updates Z does not store it
         try:
             while not st.done:
                 if st.phase == "identify":
