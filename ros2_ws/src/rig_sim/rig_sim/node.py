@@ -50,6 +50,8 @@ from .playout import BlockEvent, DriveRequest, Outcome, PlayoutController, Playo
 from .stopping import stop_on_signals
 
 ABORT_SERVICE: str = qos.ABORT_SERVICE
+#: how long a stopping node waits for its last answer and status to be acknowledged, s
+SHUTDOWN_ACK_S: float = 2.0
 
 #: a large drive none of whose pieces arrived for this long is discarded, s
 CHUNK_IDLE_S = 30.0
@@ -290,8 +292,13 @@ class RigSimNode(Node):
         self.pub_result.publish(self.result_msg(outcome, with_samples=False))
 
     def destroy_node(self) -> None:
-        """Abort the playout in flight (answered ABORTED), stop the worker, destroy the node."""
+        """Abort the playout in flight (answered ABORTED), stop the worker, and destroy the node
+        once the answer is acknowledged by the matched readers (at most ``SHUTDOWN_ACK_S``): a
+        destroyed writer would otherwise take an unacknowledged answer with it."""
         self.worker.close()
+        for pub in (self.pub_result, self.pub_status):
+            if pub.get_subscription_count() > 0:
+                pub.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_S))
         super().destroy_node()
 
 
