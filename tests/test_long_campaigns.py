@@ -19,8 +19,10 @@ from test_rig_interface import iterate
 class Iterate:
     """iterate in its own process, its output lines collected as they come."""
 
-    def __init__(self, domain: int, *params: str) -> None:
+    def __init__(self, domain: int, *params: str, debug: bool = False) -> None:
         cmd = [executable("ilc_drivefile", "iterate"), "--ros-args", *[a for p in params for a in ("-p", p)]]
+        if debug:                                # the rig client's "drive ... sent" lines
+            cmd += ["--log-level", "ilc_drivefile:=debug"]
         self.proc = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.out: list[str] = []
         self.err: list[str] = []
@@ -50,9 +52,14 @@ def test_a_signal_stops_within_2_s_and_writes_the_outputs(tmp_path: Path, sig, c
     rig = Rig(domain, "rig:=linear", "real_time_factor:=4.0")
     try:
         it = Iterate(domain, "identification_s:=16.0", "nfft:=256", f"output_dir:={tmp_path}",
-                     "method:=classical", "tolerance_pct:=0.0001")
-        it.wait_for("k=  1")                     # the second iteration playout is under way now
-        time.sleep(1.0)
+                     "method:=classical", "tolerance_pct:=0.0001", debug=True)
+        it.wait_for("k=  1")
+        # playouts: identification, initial, k = 1, k = 2: the fourth drive is the second iteration's
+        deadline = time.monotonic() + 60
+        while not any("-0004-iteration sent" in ln for ln in it.err) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert any("-0004-iteration sent" in ln for ln in it.err), "".join(it.out + it.err)
+        time.sleep(0.5)                          # it is being played now (about 5 s at real_time_factor 4)
         it.proc.send_signal(sig)
         sent = time.monotonic()
         assert it.finish() == code, "".join(it.out + it.err)

@@ -166,6 +166,17 @@ class QnilcOptions:
         > 0: the multisecant step (:mod:`.secant`) over the last this many playout pairs.
     secant_ridge : float
         Ridge weight of the multisecant least squares, relative to the mean pair energy.
+    contact_scaling : bool
+        Where the last accepted step's response change was ``contact_threshold`` times (or
+        more) what the step was predicted to change, in a few windows of ``contact_window_s``
+        of a channel (a stiff stop in contact at a few road events), the next step's error is
+        scaled down there by that factor before Z (:mod:`.contact`); elsewhere, and on rigs
+        without such windows, nothing changes.
+    contact_window_s : float
+        ``contact_scaling``: window length, s (> 0).
+    contact_threshold : float
+        ``contact_scaling``: the local amplification, relative to the channel's own, that marks
+        a contact window (> 1).
     """
 
     step: float = 0.1
@@ -193,6 +204,9 @@ class QnilcOptions:
     coherence_trust: tuple[float, float] = (0.3, 0.6)
     secant_memory: int = 0
     secant_ridge: float = 1e-2
+    contact_scaling: bool = False
+    contact_window_s: float = 0.125
+    contact_threshold: float = 1.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "step_mode", _enum(StepMode, "step_mode", self.step_mode))
@@ -221,6 +235,10 @@ class QnilcOptions:
         _check("secant_memory", isinstance(self.secant_memory, (int, np.integer)) and 0 <= self.secant_memory <= 32,
                self.secant_memory)
         _check("secant_ridge", _finite(self.secant_ridge) and self.secant_ridge > 0, self.secant_ridge)
+        _check("contact_window_s", _finite(self.contact_window_s) and self.contact_window_s > 0,
+               self.contact_window_s)
+        _check("contact_threshold", _finite(self.contact_threshold) and self.contact_threshold > 1,
+               self.contact_threshold)
         bands = self.gain_bands
         _check("gain_bands", len(bands) >= 2 and all(map(_finite, bands)) and all(np.diff(bands) > 0), bands)
 
@@ -264,7 +282,7 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
                        backtrack=True, fallback_gain=0.5),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
                             complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5,
-                            coherence_shrink=True, broyden=False),
+                            coherence_shrink=True, broyden=False, contact_scaling=True),
 }
 DEFAULT_PRESET = "complex-band"
 

@@ -15,7 +15,10 @@ One step from the accepted iteration (u_k, y_k):
    halves), and only a step halved ``max_halvings`` times that still increases the error
    ends the campaign ("no descent");
 4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19), where
-   ``broyden`` is set (every preset but the default ``complex-band``).
+   ``broyden`` is set (every preset but the default ``complex-band``);
+5. with ``contact_scaling`` (the default): the windows where the accepted step's response
+   change was far above what it was predicted to change (a stiff stop in contact,
+   :mod:`.contact`) scale the next step's error down before Z (step 1's d = Z e).
 
 The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
 (a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`.
@@ -28,6 +31,7 @@ import numpy as np
 
 from ..ilc import RecordDifference, apply_gains, band_lines, gains_from_pair, search_direction, trusted_gains
 from .config import Estimating, GainMode, QnilcOptions, StepMode
+from .contact import contact_scale, scale_samples, window_length, window_sums
 from .context import CampaignContext
 from .localgain import LocalGainRule
 from .state import CampaignState
@@ -115,11 +119,46 @@ class QnilcStrategy:
                               state.drive + self.rule.step(state.impedance, mem.direction, mem.gains))
 
     def _direction(self, ctx: CampaignContext, state: CampaignState, error: np.ndarray) -> np.ndarray:
-        """What a step's gains multiply: d = Z e (eqs 13-14), tapered; for local gains e itself."""
+        """What a step's gains multiply: d = Z e (eqs 13-14), tapered; for local gains e itself.
+
+        With ``contact_scaling``, e is first scaled down in the last pair's contact windows."""
         if self.local:
             return error
         assert state.impedance is not None
+        scale = state.memory.contact_scale
+        if self.opt.contact_scaling and scale is not None and np.any(scale != 1.0):
+            window = window_length(self.opt.contact_window_s, ctx.sample_rate)
+            error = error * scale_samples(scale, error.shape[0], window)
         return search_direction(state.impedance, error) * ctx.taper[:, None]
+
+    def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray) -> None:
+        """``contact_scaling``: the contact windows of the accepted pair (:mod:`.contact`).
+
+        The step was d = Z e' (e' the target for the planned first step, else the error as
+        scaled by the windows then in force) times the played gains, so the model predicted
+        the response change p = gains applied to e' (Z is the model's inverse in band); p is
+        formed a channel at a time, so no record-sized copy is added.
+        """
+        mem = state.memory
+        assert state.response is not None and mem.gains is not None
+        n, m = response_change.shape
+        window = window_length(self.opt.contact_window_s, ctx.sample_rate)
+        sums = [np.zeros((n // window, m)) for _ in range(3)]
+        error = ctx.tracking_error(state.response)
+        old = mem.contact_scale if (mem.contact_scale is not None and not mem.planned) else None
+        for c in range(m):
+            col = slice(c, c + 1)
+            if mem.planned:
+                e = np.zeros((n, 1))
+                e[ctx.section] = ctx.target[:, col]
+            else:
+                e = error.columns(col)
+                if old is not None and np.any(old[:, col] != 1.0):
+                    e = e * scale_samples(old[:, col], n, window)
+            predicted = self.rule.apply(e * ctx.taper[:, None], mem.gains)
+            for acc, part in zip(sums, window_sums(response_change[:, col], predicted, window)):
+                acc[:, col] = part
+        mem.contact_scale = contact_scale(*sums, threshold=self.opt.contact_threshold)
 
     # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
@@ -165,8 +204,10 @@ class QnilcStrategy:
         if mem.plan_direction is not None:
             mem.direction, mem.gains, mem.equiv = mem.plan_direction, mem.plan_gains, mem.plan_equiv
             mem.plan_direction = mem.plan_gains = mem.plan_equiv = None
+            mem.planned = True
         else:
             mem.direction = self._direction(ctx, state, ctx.error(state.response))
+            mem.planned = False
             if mem.prior is None:
                 lam = self.opt.step
                 if self.opt.step_mode is StepMode.ERROR_SCALED:
@@ -225,6 +266,8 @@ class QnilcStrategy:
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
+        if self.opt.contact_scaling and not self.local:
+            self._update_contact(ctx, state, dy)
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)

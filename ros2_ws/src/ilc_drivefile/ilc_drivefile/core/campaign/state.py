@@ -56,6 +56,8 @@ class StrategyMemory:
     sec_s: Optional[np.ndarray] = None         # multisecant pairs about u_k: drive changes (m x samples x N)
     sec_dy: Optional[np.ndarray] = None        # and their response changes (m x samples x M)
     coef: Optional[np.ndarray] = None          # the secant coefficients of the step in progress
+    planned: bool = False                      # the step in progress is the planned first one (along Z r)
+    contact_scale: Optional[np.ndarray] = None  # the error's scale before Z per window x response channel (.contact)
 
 
 @dataclass
