@@ -262,7 +262,11 @@ _SAFE = QnilcOptions(step_mode=StepMode.ERROR_SCALED, broyden_min_energy=1e-2, b
 #: initial playout's and the model's, and no Broyden update: Z stays the identified model
 #: (measured on 183 zoo, variant and road cases: faster without it on 20, slower on 1; with it
 #: a sharp mode's per-line secants, smeared by the record's leakage, corrupt Z there and a linear
-#: rig with a zeta = 0.005 mode took 12 playouts against classical 0.625's 7). ``complex``
+#: rig with a zeta = 0.005 mode took 12 playouts against classical 0.625's 7), and contact
+#: windows (:mod:`.contact`: where a stiff stop made a few windows answer far more than
+#: predicted, the next error is scaled down there before Z; a 25 mm rebound stop 13 -> 9
+#: playouts, bump-stop and reference 8 -> 7; on the other zoo, variant and 108 road cases one
+#: playout gained and one lost). ``complex``
 #: (one complex gain), ``local`` (a gain per time window, :mod:`.localgain`) and ``secant``
 #: (the multisecant step, :mod:`.secant`) are what else was tried, kept as options.
 QNILC_PRESETS: dict[str, QnilcOptions] = {
