@@ -252,7 +252,8 @@ class RecordDifference:
 
 def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
                     mode: str, band_index: np.ndarray | None = None, complex_gain: bool = False,
-                    return_coherence: bool = False) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
+                    return_coherence: bool = False,
+                    error_lines: Optional[list] = None) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
     """Optimal gains along a direction from one measured pair (eq 26, generalised).
 
     ``increment`` is the response change caused by the drive change ``played_gain`` * d
@@ -273,10 +274,13 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     exact for a linear rig whose model is wrong by a gain and a phase per band;
     ``return_coherence`` (complex gains only) also returns each band's squared coherence rho_b
     (:func:`_complex_gains`), how much of the band's error the played pair explains.
+    ``error_lines`` (complex gains): a list that receives the error's spectrum on the bands'
+    lines, one array per channel group in channel order (for a caller that needs it next,
+    :mod:`.campaign.contact`, without transforming the error again).
     """
     if complex_gain:
         return _complex_gains(error, increment, played_gain, weights, mode=mode, band_index=band_index,
-                              return_coherence=return_coherence)
+                              return_coherence=return_coherence, error_lines=error_lines)
     if return_coherence:
         raise ValueError("return_coherence needs complex_gain")
     if isinstance(error, TrackingError):
@@ -303,15 +307,15 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     raise ValueError(f"unknown gain mode {mode!r}; choose one of {', '.join(GAIN_MODES)}")
 
 
-def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
-               lines: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray, lines: Optional[int] = None,
+               error_lines: Optional[list] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Per FFT line l < ``lines``: sum_c w_c^2 conj(dE_c) E_c (complex), sum_c w_c^2 |dE_c|^2 and
     sum_c w_c^2 |E_c|^2, and the second summed over every line of the record (the bands'
     energy reference).
 
     Spectra on the first ``lines`` lines only (default all; :func:`.spectra.inband_spectrum`);
     the sum over all lines comes from the samples by Parseval (one-sided: (n sum x^2 + |X_0|^2
-    + |X_n/2|^2) / 2 per channel).
+    + |X_n/2|^2) / 2 per channel). ``error_lines``: receives the error's lines per channel group.
     """
     n = increment.shape[0]
     lines = n // 2 + 1 if lines is None else int(lines)
@@ -328,6 +332,8 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
             ee = known[:lines, g]
         else:
             ee = np.fft.rfft(error.columns(g) if lazy else error[:, g], axis=0)[:lines]
+        if error_lines is not None:
+            error_lines.append(ee.copy())          # not a view that would keep the whole rfft alive
         d = de[:, g]
         num += (d.conj() * ee) @ w2[g]
         den += (d.real ** 2 + d.imag ** 2) @ w2[g]
@@ -338,13 +344,14 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray,
 
 
 def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weights: np.ndarray,
-               band_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, complex]:
+               band_index: np.ndarray,
+               error_lines: Optional[list] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, complex]:
     """Per band b: sum over its lines of :func:`_line_sums`' complex numerator, its
     denominator and the error energy; the all-lines energy reference; and the global complex
     gain over every band's lines (what a band without energy falls back to)."""
     used = np.flatnonzero(band_index >= 0)
     lines = int(used[-1]) + 1 if used.size else 0
-    num_l, den_l, eng_l, tot = _line_sums(increment, error, weights, lines)
+    num_l, den_l, eng_l, tot = _line_sums(increment, error, weights, lines, error_lines)
     bi = band_index[:lines]
     sel = bi >= 0
     nb = int(band_index.max()) + 1
@@ -358,8 +365,8 @@ def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weigh
 
 
 def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
-                   mode: str, band_index: np.ndarray | None,
-                   return_coherence: bool = False) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
+                   mode: str, band_index: np.ndarray | None, return_coherence: bool = False,
+                   error_lines: Optional[list] = None) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
     """Complex gains per band (one band for ``global``): the complex line search of eq 20-21.
 
     Per-line sums on the bands' lines only (:func:`_line_sums`), gathered by ``bincount``.
@@ -373,7 +380,7 @@ def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.nda
         band_index = np.zeros(total_lines, dtype=np.int64)
     elif mode != "band" or band_index is None:
         raise ValueError("complex gains need mode 'global' or 'band' (with band_index)")
-    num, den, eng, tot, glob = _band_sums(increment, error, w, band_index)
+    num, den, eng, tot, glob = _band_sums(increment, error, w, band_index, error_lines)
     played = np.broadcast_to(np.asarray(played_gain).reshape(-1), (den.size,))
     ok = den > 1e-6 * tot
     gains = played * np.where(ok, num / np.where(ok, den, 1.0), glob)

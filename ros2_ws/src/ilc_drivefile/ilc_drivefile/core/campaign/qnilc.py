@@ -16,9 +16,9 @@ One step from the accepted iteration (u_k, y_k):
    ends the campaign ("no descent");
 4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19), where
    ``broyden`` is set (every preset but the default ``complex-band``);
-5. with ``contact_scaling`` (the default): the windows where the accepted step's response
+5. with ``contact_scaling`` (the default): in the windows where the accepted step's response
    change was far above what it was predicted to change (a stiff stop in contact,
-   :mod:`.contact`) scale the next step's error down before Z (step 1's d = Z e).
+   :mod:`.contact`) the next step's error is scaled down before its d = Z e (item 1).
 
 The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
 (a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`.
@@ -74,12 +74,14 @@ class GainRule:
         return self.measure_with_coherence(error, increment, played, trust, max_ratio)[0]
 
     def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
-                               trust: float = 1.0, max_ratio: float = np.inf) -> tuple[np.ndarray, np.ndarray | None]:
+                               trust: float = 1.0, max_ratio: float = np.inf,
+                               error_lines: Optional[list] = None) -> tuple[np.ndarray, np.ndarray | None]:
         """:meth:`measure` and, for complex gains, each band's squared coherence rho_b of the
         response change with the error (``gains_from_pair(..., return_coherence=True)``); None
-        for real gains."""
+        for real gains. ``error_lines``: see :func:`~ilc_drivefile.core.ilc.gains_from_pair`."""
         out = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
-                              complex_gain=self.complex_gain, return_coherence=self.complex_gain)
+                              complex_gain=self.complex_gain, return_coherence=self.complex_gain,
+                              error_lines=error_lines if self.complex_gain else None)
         g, rho = out if self.complex_gain else (out, None)
         return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), self.max_gain), rho
 
@@ -131,13 +133,26 @@ class QnilcStrategy:
             error = error * scale_samples(scale, error.shape[0], window)
         return search_direction(state.impedance, error) * ctx.taper[:, None]
 
-    def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray) -> None:
+    def _contact_reuses_error(self, state: CampaignState) -> bool:
+        """Whether the contact windows can take the error's spectrum from the gain measurement:
+        band gains, and the step was made from the error itself (not the planned first step
+        along Z r, not an error scaled by contact windows)."""
+        mem = state.memory
+        return (self.opt.contact_scaling and not self.local and isinstance(self.rule, GainRule)
+                and self.rule.band_index is not None and self.rule.complex_gain and not mem.planned
+                and (mem.contact_scale is None or not np.any(mem.contact_scale != 1.0)))
+
+    def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
+                        error_lines: Optional[list] = None) -> None:
         """``contact_scaling``: the contact windows of the accepted pair (:mod:`.contact`).
 
         The step was d = Z e' (e' the target for the planned first step, else the error as
-        scaled by the windows then in force) times the played gains, so the model predicted
-        the response change p = gains applied to e' (Z is the model's inverse in band); p is
-        formed a channel at a time, so no record-sized copy is added.
+        scaled by the windows then in force) times the played gains, tapered, so the model
+        predicted the response change p = taper x (gains applied to e') (Z is the model's
+        inverse in band). With band gains p is formed from e''s spectrum on the bands' lines —
+        ``error_lines``, the gain measurement's own, when e' is the error — and transformed back
+        in single precision (a detector's accuracy; half the time of a double one); p is formed
+        a channel at a time, so no record-sized copy is added.
         """
         mem = state.memory
         assert state.response is not None and mem.gains is not None
@@ -146,16 +161,37 @@ class QnilcStrategy:
         sums = [np.zeros((n // window, m)) for _ in range(3)]
         error = ctx.tracking_error(state.response)
         old = mem.contact_scale if (mem.contact_scale is not None and not mem.planned) else None
-        for c in range(m):
+        band = self.rule.band_index if isinstance(self.rule, GainRule) else None
+        if band is not None:
+            used = np.flatnonzero(band >= 0)
+            lines = int(used[-1]) + 1 if used.size else 0
+            per_line = np.where(band[:lines] >= 0, np.asarray(mem.gains)[np.clip(band[:lines], 0, None)], 0.0)
+        known = [blk[:, j] for blk in error_lines for j in range(blk.shape[1])] if error_lines else None
+        if error_lines:
+            error_lines.clear()
+        for c in range(m):                          # a channel at a time: a few record columns at most
             col = slice(c, c + 1)
-            if mem.planned:
-                e = np.zeros((n, 1))
-                e[ctx.section] = ctx.target[:, col]
+            if known is not None:
+                spec = known[c][:, None]
+                known[c] = None                     # freed as it is used
             else:
-                e = error.columns(col)
-                if old is not None and np.any(old[:, col] != 1.0):
-                    e = e * scale_samples(old[:, col], n, window)
-            predicted = self.rule.apply(e * ctx.taper[:, None], mem.gains)
+                if mem.planned:
+                    e = np.zeros((n, 1))
+                    e[ctx.section] = ctx.target[:, col]
+                else:
+                    e = error.columns(col)
+                    if old is not None and np.any(old[:, col] != 1.0):
+                        e *= scale_samples(old[:, col], n, window)
+                if band is None:
+                    predicted = self.rule.apply(e, mem.gains) * ctx.taper[:, None]
+                    for acc, part in zip(sums, window_sums(response_change[:, col], predicted, window)):
+                        acc[:, col] = part
+                    continue
+                spec = np.fft.rfft(e, axis=0)[:lines]
+            buf = np.zeros((n // 2 + 1, 1), dtype=np.complex64)
+            buf[:lines] = spec * per_line[:, None]
+            predicted = np.fft.irfft(buf, n=n, axis=0)
+            predicted *= ctx.taper[:, None]
             for acc, part in zip(sums, window_sums(response_change[:, col], predicted, window)):
                 acc[:, col] = part
         mem.contact_scale = contact_scale(*sums, threshold=self.opt.contact_threshold)
@@ -251,7 +287,13 @@ class QnilcStrategy:
         assert mem.equiv is not None
         dy = response - state.response
         e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains)
+        error_lines: Optional[list] = None
+        if self._contact_reuses_error(state):
+            assert isinstance(self.rule, GainRule)
+            error_lines = []
+            hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines)
+        else:
+            hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains)
         del e                                                                        # freed before eq 19
         mem.attempts += 1
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
@@ -267,7 +309,7 @@ class QnilcStrategy:
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
         if self.opt.contact_scaling and not self.local:
-            self._update_contact(ctx, state, dy)
+            self._update_contact(ctx, state, dy, error_lines or None)
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
