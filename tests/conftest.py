@@ -29,6 +29,21 @@ def next_domain_id() -> int:
     return (_DOMAIN_BASE + next(_domains)) % 200 + 20
 
 
+def playouts_to_tolerance(make_rig, configs, tol: float = 1.0) -> list:
+    """Playouts to ``tol`` % in every channel (None: not reached) of each config on the rig
+    ``make_rig(seed)`` builds with its default target: one identification (seed 0) shared, the
+    rig noise seed 1."""
+    from ilc_drivefile.core.campaign import identify, run_campaign
+    from ilc_drivefile.core.targets import default_target_for
+    target = default_target_for(make_rig(0).response_channels).data
+    est = identify(make_rig(0), configs[0])
+    out = []
+    for cfg in configs:
+        res = run_campaign(make_rig(1), target, cfg, estimate=est)
+        out.append(next((r.playouts_total for r in res.iterations if r.max_rms_error_pct < tol), None))
+    return out
+
+
 def road_like_target(seconds: float = 12.0, fs: float = 256.0, seed: int = 7,
                      scale=(800.0, 800.0, 1500.0)) -> np.ndarray:
     """A band-limited (0.5-15 Hz), ramped 3-channel record for tests."""

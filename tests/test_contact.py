@@ -83,23 +83,16 @@ def _rebound_rig(seed, noise_pct=0.01):
     return SuspensionRig(noise_pct=noise_pct, seed=seed, params={"rebound_gap": 0.025})
 
 
-def _first_below(res, tol=1.0):
-    return next((r.playouts_total for r in res.iterations if r.max_rms_error_pct < tol), None)
-
-
 def test_on_a_stiff_rebound_stop_the_default_scales_the_contacts_and_beats_classical():
     """The corner's rebound stop (2e7 N/m^2) at 25 mm instead of 80 mm: a few impacts carry the
     vertical error after the first step. Without the contact windows the default needed 13
     playouts against classical 0.625's 10 (the best fixed gain here); with them 9."""
-    from ilc_drivefile.core.campaign import identify
-    from ilc_drivefile.core.targets import default_target_for
+    from conftest import playouts_to_tolerance
     base = CampaignConfig(max_iterations=12, seed=0)
-    target = default_target_for(_rebound_rig(0).response_channels).data
-    est = identify(_rebound_rig(0), base)
     assert QNILC_PRESETS[DEFAULT_PRESET].contact_scaling is True
     without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], contact_scaling=False))
-    p_mine, p_without, p_classical = (_first_below(run_campaign(_rebound_rig(1), target, cfg, estimate=est))
-                                      for cfg in (base, without, replace(base, method="classical", gain=0.625)))
+    p_mine, p_without, p_classical = playouts_to_tolerance(
+        _rebound_rig, [base, without, replace(base, method="classical", gain=0.625)])
     assert p_mine is not None and p_classical is not None
     assert p_mine < p_classical, (p_mine, p_classical)
     assert p_without is None or p_without > p_mine, (p_without, p_mine)

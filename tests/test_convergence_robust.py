@@ -346,29 +346,22 @@ def test_the_next_gain_moves_towards_the_fallback_gain_as_the_coherence_falls():
     np.testing.assert_array_equal(strategy._towards_fallback(prior, None), prior)   # real gains: no coherence
 
 
-def _first_below(res, tol=1.0):
-    return next((r.playouts_total for r in res.iterations if r.max_rms_error_pct < tol), None)
-
-
 def test_on_a_sharp_mode_the_default_keeps_the_identified_model_and_keeps_up_with_classical():
     """A linear rig with a zeta = 0.005 mode at 11 Hz (half-power bandwidth 0.11 Hz, rings 2.9 s):
     the record's per-line secants at the mode are smeared by leakage, so Broyden's update (eq 19)
     corrupts Z there. The default does not update Z and needs no more playouts than the fixed
     gain 0.625, the best classical gain on this rig; with Broyden's update it needed 12 against 7."""
-    from ilc_drivefile.core.campaign import identify
-    from ilc_drivefile.core.targets import default_target_for
+    from conftest import playouts_to_tolerance
     from rig_sim.core.zoo import resonance_rig
 
     def rig(seed):
         return resonance_rig(seed=seed, zeta=0.005, f_mode=11.0)
 
     base = CampaignConfig(max_iterations=12, seed=0)
-    target = default_target_for(rig(0).response_channels).data
-    est = identify(rig(0), base)
     assert QNILC_PRESETS[DEFAULT_PRESET].broyden is False
     with_broyden = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], broyden=True))
-    p_mine, p_classical, p_broyden = (_first_below(run_campaign(rig(1), target, cfg, estimate=est))
-                                      for cfg in (base, replace(base, method="classical", gain=0.625), with_broyden))
+    p_mine, p_classical, p_broyden = playouts_to_tolerance(
+        rig, [base, replace(base, method="classical", gain=0.625), with_broyden])
     assert p_mine is not None and p_classical is not None
     assert p_mine <= p_classical, (p_mine, p_classical)
     assert p_broyden is None or p_broyden > p_mine, (p_broyden, p_mine)     # the update is what costs
