@@ -27,6 +27,8 @@ the other drives' coupling, its hindsight gain collapses and the channel stalls.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from ..ilc import search_direction, trusted_gains
@@ -93,8 +95,10 @@ class LocalGainRule:
         return np.clip(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), 0.0, self.max_gain)
 
     def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
-                               trust: float = 1.0, max_ratio: float = np.inf) -> tuple[np.ndarray, None]:
-        """:meth:`measure`, and no coherence (the real window gains have none; see ``GainRule``)."""
+                               trust: float = 1.0, max_ratio: float = np.inf,
+                               error_lines: Optional[list] = None) -> tuple[np.ndarray, None]:
+        """:meth:`measure`, and no coherence (the real window gains have none; see ``GainRule``);
+        ``error_lines`` is not filled (the window gains take no spectrum of the error)."""
         return self.measure(error, increment, played, trust, max_ratio), None
 
     def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:

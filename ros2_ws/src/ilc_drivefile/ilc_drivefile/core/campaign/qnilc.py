@@ -169,11 +169,12 @@ class QnilcStrategy:
         known = [blk[:, j] for blk in error_lines for j in range(blk.shape[1])] if error_lines else None
         if error_lines:
             error_lines.clear()
-        for c in range(m):                          # a channel at a time: a few record columns at most
-            col = slice(c, c + 1)
+
+        def predicted_change(col: slice) -> np.ndarray:
+            """p for one channel: the played gains on e' (its lines when known), tapered."""
             if known is not None:
-                spec = known[c][:, None]
-                known[c] = None                     # freed as it is used
+                spec = known[col.start][:, None]
+                known[col.start] = None             # freed as it is used
             else:
                 if mem.planned:
                     e = np.zeros((n, 1))
@@ -183,16 +184,17 @@ class QnilcStrategy:
                     if old is not None and np.any(old[:, col] != 1.0):
                         e *= scale_samples(old[:, col], n, window)
                 if band is None:
-                    predicted = self.rule.apply(e, mem.gains) * ctx.taper[:, None]
-                    for acc, part in zip(sums, window_sums(response_change[:, col], predicted, window)):
-                        acc[:, col] = part
-                    continue
+                    return self.rule.apply(e, mem.gains) * ctx.taper[:, None]
                 spec = np.fft.rfft(e, axis=0)[:lines]
             buf = np.zeros((n // 2 + 1, 1), dtype=np.complex64)
             buf[:lines] = spec * per_line[:, None]
-            predicted = np.fft.irfft(buf, n=n, axis=0)
-            predicted *= ctx.taper[:, None]
-            for acc, part in zip(sums, window_sums(response_change[:, col], predicted, window)):
+            p = np.fft.irfft(buf, n=n, axis=0)
+            p *= ctx.taper[:, None]
+            return p
+
+        for c in range(m):                          # a channel at a time: a few record columns at most
+            col = slice(c, c + 1)
+            for acc, part in zip(sums, window_sums(response_change[:, col], predicted_change(col), window)):
                 acc[:, col] = part
         mem.contact_scale = contact_scale(*sums, threshold=self.opt.contact_threshold)
 
@@ -287,13 +289,8 @@ class QnilcStrategy:
         assert mem.equiv is not None
         dy = response - state.response
         e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        error_lines: Optional[list] = None
-        if self._contact_reuses_error(state):
-            assert isinstance(self.rule, GainRule)
-            error_lines = []
-            hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines)
-        else:
-            hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains)
+        error_lines: Optional[list] = [] if self._contact_reuses_error(state) else None
+        hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines)
         del e                                                                        # freed before eq 19
         mem.attempts += 1
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
