@@ -177,6 +177,19 @@ class QnilcOptions:
     contact_threshold : float
         ``contact_scaling``: the local amplification, relative to the channel's own, that marks
         a contact window (> 1).
+    window_gains : bool
+        Band gains: on a rig whose first step showed it nonlinear (``nonlinearity_threshold``),
+        the next step's error is scaled per response channel and window of ``window_gain_s``
+        by the last accepted step's hindsight gain there relative to the channel's
+        (:mod:`.windowgain`): less where the step overshot, more where it fell short. From the
+        second step's pair on; a step made with window gains is not searched for contact windows.
+    window_gain_s : float
+        ``window_gains``: window length, s (> 0).
+    window_gain_range : tuple of float
+        ``window_gains``: (lo, hi), 0 < lo <= 1 <= hi, the range of a window's relative gain.
+    nonlinearity_threshold : float
+        ``window_gains``: used only when, in some response channel, at least this share of the
+        first step's response is not a per-band multiple of the initial playout's (0..1).
     """
 
     step: float = 0.1
@@ -207,6 +220,10 @@ class QnilcOptions:
     contact_scaling: bool = False
     contact_window_s: float = 0.125
     contact_threshold: float = 1.5
+    window_gains: bool = False
+    window_gain_s: float = 0.5
+    window_gain_range: tuple[float, float] = (0.5, 2.0)
+    nonlinearity_threshold: float = 0.1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "step_mode", _enum(StepMode, "step_mode", self.step_mode))
@@ -217,6 +234,10 @@ class QnilcOptions:
         _check("coherence_trust", isinstance(ct, (tuple, list)) and len(ct) == 2 and all(map(_finite, ct))
                and 0 <= ct[0] < ct[1] <= 1, ct)
         object.__setattr__(self, "coherence_trust", (float(ct[0]), float(ct[1])))
+        wr = self.window_gain_range
+        _check("window_gain_range", isinstance(wr, (tuple, list)) and len(wr) == 2 and all(map(_finite, wr))
+               and 0 < wr[0] <= 1 <= wr[1], wr)
+        object.__setattr__(self, "window_gain_range", (float(wr[0]), float(wr[1])))
         _check("step", _finite(self.step) and 0 < self.step <= 1, self.step)
         _check("max_gain", _finite(self.max_gain) and self.max_gain > 0, self.max_gain)
         _check("broyden_min_energy", _finite(self.broyden_min_energy) and 0 <= self.broyden_min_energy < 1,
@@ -239,6 +260,9 @@ class QnilcOptions:
                self.contact_window_s)
         _check("contact_threshold", _finite(self.contact_threshold) and self.contact_threshold > 1,
                self.contact_threshold)
+        _check("window_gain_s", _finite(self.window_gain_s) and self.window_gain_s > 0, self.window_gain_s)
+        _check("nonlinearity_threshold", _finite(self.nonlinearity_threshold)
+               and 0 <= self.nonlinearity_threshold <= 1, self.nonlinearity_threshold)
         bands = self.gain_bands
         _check("gain_bands", len(bands) >= 2 and all(map(_finite, bands)) and all(np.diff(bands) > 0), bands)
 
@@ -286,7 +310,7 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
                        backtrack=True, fallback_gain=0.5),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
                             complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5,
-                            coherence_shrink=True, broyden=False, contact_scaling=True),
+                            coherence_shrink=True, broyden=False, contact_scaling=True, window_gains=True),
 }
 DEFAULT_PRESET = "complex-band"
 

@@ -18,7 +18,10 @@ One step from the accepted iteration (u_k, y_k):
    ``broyden`` is set (every preset but the default ``complex-band``);
 5. with ``contact_scaling`` (the default): in the windows where the accepted step's response
    change was far above what it was predicted to change (a stiff stop in contact,
-   :mod:`.contact`) the next step's error is scaled down before its d = Z e (item 1).
+   :mod:`.contact`) the next step's error is scaled down before its d = Z e (item 1);
+6. with ``window_gains`` (the default), on a rig whose first step showed it nonlinear: the
+   next step's error is scaled per channel and window by where the accepted step overshot
+   or fell short (:mod:`.windowgain`), also before Z.
 
 The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
 (a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`.
@@ -35,6 +38,8 @@ from .contact import contact_scale, scale_samples, window_length, window_sums
 from .context import CampaignContext
 from .localgain import LocalGainRule
 from .state import CampaignState
+from .windowgain import nonlinearity_index, window_gains
+from .windowgain import window_sums as gain_window_sums
 from .strategy import Outcome, PlayoutRequest, scaled_request
 
 MAX_PLAYS_PER_STEP = 3
@@ -123,10 +128,14 @@ class QnilcStrategy:
     def _direction(self, ctx: CampaignContext, state: CampaignState, error: np.ndarray) -> np.ndarray:
         """What a step's gains multiply: d = Z e (eqs 13-14), tapered; for local gains e itself.
 
-        With ``contact_scaling``, e is first scaled down in the last pair's contact windows."""
+        With ``window_gains`` e is first scaled by the last pair's window gains, with
+        ``contact_scaling`` down in its contact windows."""
         if self.local:
             return error
         assert state.impedance is not None
+        gain = state.memory.window_gain
+        if self.opt.window_gains and gain is not None:
+            error = error * scale_samples(gain, error.shape[0], window_length(self.opt.window_gain_s, ctx.sample_rate))
         scale = state.memory.contact_scale
         if self.opt.contact_scaling and scale is not None and np.any(scale != 1.0):
             window = window_length(self.opt.contact_window_s, ctx.sample_rate)
@@ -136,11 +145,11 @@ class QnilcStrategy:
     def _contact_reuses_error(self, state: CampaignState) -> bool:
         """Whether the contact windows can take the error's spectrum from the gain measurement:
         band gains, and the step was made from the error itself (not the planned first step
-        along Z r, not an error scaled by contact windows)."""
+        along Z r, not an error scaled by contact windows or window gains)."""
         mem = state.memory
         return (self.opt.contact_scaling and not self.local and isinstance(self.rule, GainRule)
                 and self.rule.band_index is not None and self.rule.complex_gain and not mem.planned
-                and (mem.contact_scale is None or not np.any(mem.contact_scale != 1.0)))
+                and not mem.windowed and (mem.contact_scale is None or not np.any(mem.contact_scale != 1.0)))
 
     def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
                         error_lines: Optional[list] = None) -> None:
@@ -198,6 +207,36 @@ class QnilcStrategy:
                 acc[:, col] = part
         mem.contact_scale = contact_scale(*sums, threshold=self.opt.contact_threshold)
 
+    def _update_window_gains(self, ctx: CampaignContext, state: CampaignState, response: np.ndarray,
+                             response_change: np.ndarray) -> None:
+        """``window_gains``: the next step's window gains from the accepted pair (:mod:`.windowgain`).
+
+        The planned first step's pair (along Z r, like the initial playout) measures the rig's
+        nonlinearity index; a later pair, on a rig where some channel's index reaches
+        ``nonlinearity_threshold``, the window gains, a channel at a time (no record-sized
+        copy of the error). Elsewhere the next step has none.
+        """
+        mem = state.memory
+        mem.window_gain = None
+        band = self.rule.band_index if isinstance(self.rule, GainRule) else None
+        if self.local or band is None:
+            return
+        assert state.response is not None
+        if mem.planned:
+            mem.nonlinearity = nonlinearity_index(state.response, response, band)
+            return
+        if mem.nonlinearity is None or float(np.max(mem.nonlinearity)) < self.opt.nonlinearity_threshold:
+            return
+        n, m = response_change.shape
+        window = window_length(self.opt.window_gain_s, ctx.sample_rate)
+        cross, change = np.zeros((n // window, m)), np.zeros((n // window, m))
+        error = ctx.tracking_error(state.response)
+        for c in range(m):
+            col = slice(c, c + 1)
+            cross[:, col], change[:, col] = gain_window_sums(error.columns(col), response_change[:, col], window)
+        lo, hi = self.opt.window_gain_range
+        mem.window_gain = window_gains(cross, change, lo=lo, hi=hi)
+
     # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
         """u0 = level Z r was an estimating step along d0 = Z r from rest: its gain is free.
@@ -242,10 +281,10 @@ class QnilcStrategy:
         if mem.plan_direction is not None:
             mem.direction, mem.gains, mem.equiv = mem.plan_direction, mem.plan_gains, mem.plan_equiv
             mem.plan_direction = mem.plan_gains = mem.plan_equiv = None
-            mem.planned = True
+            mem.planned, mem.windowed = True, False
         else:
             mem.direction = self._direction(ctx, state, ctx.error(state.response))
-            mem.planned = False
+            mem.planned, mem.windowed = False, self.opt.window_gains and mem.window_gain is not None
             if mem.prior is None:
                 lam = self.opt.step
                 if self.opt.step_mode is StepMode.ERROR_SCALED:
@@ -306,7 +345,12 @@ class QnilcStrategy:
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
         if self.opt.contact_scaling and not self.local:
-            self._update_contact(ctx, state, dy, error_lines or None)
+            if mem.windowed:                  # p would not be what the step was made from
+                mem.contact_scale = None
+            else:
+                self._update_contact(ctx, state, dy, error_lines or None)
+        if self.opt.window_gains:
+            self._update_window_gains(ctx, state, response, dy)
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)

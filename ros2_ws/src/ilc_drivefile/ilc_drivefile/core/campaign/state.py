@@ -58,6 +58,9 @@ class StrategyMemory:
     coef: Optional[np.ndarray] = None          # the secant coefficients of the step in progress
     planned: bool = False                      # the step in progress is the planned first one (along Z r)
     contact_scale: Optional[np.ndarray] = None  # the error's scale before Z per window x response channel (.contact)
+    nonlinearity: Optional[np.ndarray] = None   # per response channel, from the first step (.windowgain)
+    window_gain: Optional[np.ndarray] = None    # the next step's error scale per window x response channel (.windowgain)
+    windowed: bool = False                      # the step in progress was made with window gains
 
 
 @dataclass

@@ -1,0 +1,133 @@
+"""Window gains: where along the record the last step overshot or fell short, on a nonlinear rig.
+
+On a rig that is not linear at target level (a progressive bumper, snubbing bushings, a
+saturating valve, friction, the corners of a vehicle) the rig's answer to a small drive change
+depends on where along the record it is played: the linearisation about the road trajectory
+is time-varying. The step Z e, with one complex gain per band, treats the record as time
+invariant, and what is left after a step is largely that time variation: measured on the
+corner, a real gain per channel and 0.5 s window chosen in hindsight on a played pair leaves
+20-30 % less of the vertical error than the band gains did (docs/convergence.md, "Window
+gains"). This module measures, on one accepted pair, each window's hindsight gain relative to
+its channel's, beta_w / beta_c with beta = <e, dy> / <dy, dy>, and returns it (clipped, and
+shrunk towards 1 where the window's response change is small) as the factor by which the next
+step's error is scaled there before Z — a window where the step overshot is asked for less,
+one where it fell short for more.
+
+Only on a rig shown to be nonlinear: :func:`nonlinearity_index` compares the first step's
+response with the initial playout's (both along Z r, at 10 % and at full level; a linear rig
+answers each band with a complex multiple of the initial response). On the linear rigs (also
+with a sharp mode, whose ringing makes window ratios vary without any time variation) the
+index is at the noise (0.5-3 %) and no window gain is used; on every suspension and vehicle
+rig of the zoo it is 14-44 % in the worst channel.
+
+Axis convention: records are samples x channels; window sums are windows x channels.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["nonlinearity_index", "window_sums", "window_gains"]
+
+
+def nonlinearity_index(initial_response: np.ndarray, first_response: np.ndarray,
+                       band_index: np.ndarray) -> np.ndarray:
+    """Per channel, the share of the first step's response that is not linear in the initial playout's.
+
+    Both playouts drive along the same direction (u0 = level Z r, u1 = u0 + G_b Z r with one
+    complex gain G_b per band b), so on a linear rig Y1 = c_b Y0 on every line of band b. The
+    index is sqrt(sum_b min_c ||Y1 - c Y0||^2_b / sum_b ||Y1||^2_b) per channel (the least-squares
+    complex c per channel and band): 0 for a linear, noise-free rig.
+
+    Parameters
+    ----------
+    initial_response, first_response : ndarray
+        y0 and y1, samples x channels (the whole played records).
+    band_index : ndarray
+        The band of each FFT line (-1: none), as the band gains use
+        (:func:`~ilc_drivefile.core.ilc.band_lines`).
+
+    Returns
+    -------
+    ndarray
+        Channels, in [0, 1].
+    """
+    n, m = first_response.shape
+    band_index = np.asarray(band_index)
+    used = np.flatnonzero(band_index >= 0)
+    out = np.zeros(m)
+    if used.size == 0:
+        return out
+    lines = int(used[-1]) + 1
+    bands = band_index[:lines]
+    for c in range(m):                                  # one channel at a time: no record-sized spectra
+        y0 = np.fft.rfft(initial_response[:, c])[:lines]
+        y1 = np.fft.rfft(first_response[:, c])[:lines]
+        residual = total = 0.0
+        for b in range(int(bands.max()) + 1):
+            sel = bands == b
+            cross = np.vdot(y0[sel], y1[sel])
+            power0 = float(np.vdot(y0[sel], y0[sel]).real)
+            power1 = float(np.vdot(y1[sel], y1[sel]).real)
+            residual += power1 - (abs(cross) ** 2 / power0 if power0 > 0 else 0.0)
+            total += power1
+        out[c] = np.sqrt(max(residual, 0.0) / total) if total > 0 else 0.0
+    return out
+
+
+def window_sums(error: np.ndarray, response_change: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per window and channel: <e, dy> and <dy, dy> over whole windows (a last partial window is left out).
+
+    Parameters
+    ----------
+    error : ndarray
+        e = r - y_k on the played record, samples x channels.
+    response_change : ndarray
+        dy = y_{k+1} - y_k, same shape.
+    window : int
+        Samples per window.
+
+    Returns
+    -------
+    cross, change : ndarray
+        Each windows x channels.
+    """
+    n, m = response_change.shape
+    nw = n // window
+    e = np.asarray(error[:nw * window], dtype=np.float64).reshape(nw, window, m)
+    d = np.asarray(response_change[:nw * window], dtype=np.float64).reshape(nw, window, m)
+    return np.einsum("wtc,wtc->wc", e, d), np.einsum("wtc,wtc->wc", d, d)
+
+
+def window_gains(cross: np.ndarray, change: np.ndarray, *, lo: float = 0.5, hi: float = 2.0) -> np.ndarray:
+    """The next step's error scale per window and channel: the window's hindsight gain relative to its channel's.
+
+    With beta_w = <e, dy>_w / <dy, dy>_w (the best real gain of the played change in window w)
+    and beta_c the same over the channel's whole record, the scale is
+    (beta_w / beta_c clipped to [``lo``, ``hi``]) ** s_w, s_w = <dy, dy>_w / (<dy, dy>_w +
+    mean_w <dy, dy>_w): a window with little response change (whose ratio is mostly noise)
+    stays near 1. A channel with beta_c <= 0 (the step did not descend in it) keeps 1.
+
+    Parameters
+    ----------
+    cross, change : ndarray
+        :func:`window_sums`, windows x channels.
+    lo, hi : float
+        The range of the ratio, 0 < lo <= 1 <= hi.
+
+    Returns
+    -------
+    ndarray
+        Windows x channels, in [``lo``, ``hi``].
+    """
+    cross = np.asarray(cross, dtype=np.float64)
+    change = np.asarray(change, dtype=np.float64)
+    scale = np.ones_like(cross)
+    if cross.shape[0] == 0:
+        return scale
+    total = change.sum(axis=0)
+    beta_c = np.where(total > 0, cross.sum(axis=0) / np.where(total > 0, total, 1.0), 0.0)
+    live = (change > 0) & (beta_c[None, :] > 0)
+    ratio = np.where(live, cross / np.where(live, change * beta_c[None, :], 1.0), 1.0)
+    weight = change / (change + change.mean(axis=0, keepdims=True) + 1e-300)
+    scale[live] = np.exp(weight[live] * np.log(np.clip(ratio[live], lo, hi)))
+    return scale

@@ -1,0 +1,131 @@
+"""Window gains (ilc_drivefile.core.campaign.windowgain): the nonlinearity index separates linear
+from nonlinear answers; a window where the step overshot is asked for less next time, one where
+it fell short for more; the default uses them only on a rig its first step showed nonlinear, where
+they speed up the late steps; a campaign with them resumes from any checkpoint."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, CampaignConfig, CampaignError, identify,
+                                         load_state, run_campaign)
+from ilc_drivefile.core.campaign.windowgain import nonlinearity_index, window_gains, window_sums
+from ilc_drivefile.core.ilc import band_lines
+
+FS = 256.0
+WINDOW = 128
+
+
+def _road(n=8192, channels=2, seed=0):
+    rng = np.random.default_rng(seed)
+    spec = np.fft.rfft(rng.standard_normal((n, channels)), axis=0)
+    f = np.fft.rfftfreq(n, 1 / FS)
+    spec[(f < 0.5) | (f > 40.0)] = 0.0
+    return np.fft.irfft(spec / np.sqrt(1 + (f[:, None] / 5.0) ** 2), n=n, axis=0)
+
+
+def test_the_nonlinearity_index_is_zero_for_band_wise_multiples_and_large_for_a_hardening_answer():
+    y0 = _road()
+    n = y0.shape[0]
+    bands = band_lines(n, FS, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])
+    spec = np.fft.rfft(y0, axis=0)
+    gains = np.array([9.0, 8.5 * np.exp(0.3j), 7.0 * np.exp(-0.5j), 9.5, 10.0])      # a complex gain per band
+    per_line = np.where(bands >= 0, gains[np.clip(bands, 0, None)], 1.0)
+    linear = np.fft.irfft(spec * per_line[:, None], n=n, axis=0)
+    assert np.all(nonlinearity_index(y0, linear, bands) < 1e-6)       # (the square root of rounding)
+    noisy = linear + 0.005 * linear.std(axis=0) * np.random.default_rng(1).standard_normal(linear.shape)
+    assert np.all(nonlinearity_index(y0, noisy, bands) < 0.01)
+    y1 = 10.0 * y0
+    y1[:, 1] += 4.0 * y1[:, 1] ** 3 / np.max(np.abs(y1[:, 1])) ** 2                 # channel 1 hardens at level
+    index = nonlinearity_index(y0, y1, bands)
+    assert index[0] < 1e-6 and index[1] > 0.1, index
+
+
+def test_a_window_that_overshot_is_asked_for_less_one_that_fell_short_for_more():
+    e = _road(n=40 * WINDOW)
+    dy = 0.8 * e.copy()                                         # the step removed 80 % everywhere ...
+    dy[10 * WINDOW:11 * WINDOW, 0] *= 1.6                       # ... except: overshot in window 10
+    dy[25 * WINDOW:26 * WINDOW, 0] *= 0.6                       # and fell short in window 25
+    gains = window_gains(*window_sums(e, dy, WINDOW), lo=0.5, hi=2.0)
+    assert gains.shape == (40, 2)
+    np.testing.assert_allclose(gains[:, 1], 1.0, atol=1e-9)     # the other channel: as the channel's own gain
+    # the short window answered less, so its ratio is trusted less (weight <dy,dy>_w / (<dy,dy>_w + mean))
+    assert gains[10, 0] < 0.8 and gains[25, 0] > 1.1, (gains[10, 0], gains[25, 0])
+    rest = np.delete(gains[:, 0], [10, 25])
+    assert np.all(np.abs(rest - 1.0) < 0.05), rest
+    assert np.all((gains >= 0.5) & (gains <= 2.0))
+
+
+def test_quiet_windows_and_channels_that_did_not_descend_keep_their_error():
+    e = _road(n=40 * WINDOW)
+    dy = 0.8 * e.copy()
+    dy[5 * WINDOW:6 * WINDOW, 0] = 1e-6 * e[5 * WINDOW:6 * WINDOW, 0]   # almost no response change there
+    dy[:, 1] = -dy[:, 1]                                                  # the step went the wrong way
+    gains = window_gains(*window_sums(e, dy, WINDOW))
+    assert gains[5, 0] == pytest.approx(1.0, abs=1e-6)
+    assert np.all(gains[:, 1] == 1.0)
+    assert window_gains(np.zeros((0, 2)), np.zeros((0, 2))).shape == (0, 2)
+
+
+def test_the_options_are_checked():
+    for bad in ({"window_gain_s": 0.0}, {"window_gain_range": (0.0, 2.0)}, {"window_gain_range": (0.5, 0.9)},
+                {"nonlinearity_threshold": 1.5}, {"nonlinearity_threshold": float("nan")}):
+        with pytest.raises(CampaignError, match=next(iter(bad))):
+            replace(QNILC_PRESETS[DEFAULT_PRESET], **bad)
+
+
+def _zoo(name):
+    from rig_sim.core.zoo import make_zoo_rig
+    return lambda seed, **kw: make_zoo_rig(name, seed=seed, **kw)
+
+
+def _trajectories(make_rig, configs, iterations=5):
+    from ilc_drivefile.core.targets import default_target_for
+    target = default_target_for(make_rig(0).response_channels).data
+    est = identify(make_rig(0), configs[0])
+    return [[r.max_rms_error_pct for r in run_campaign(make_rig(1), target, cfg, estimate=est).iterations]
+            for cfg in configs]
+
+
+def test_on_a_linear_rig_the_default_never_uses_window_gains():
+    """The resonance rig (a zeta = 0.01 mode, whose ringing makes window ratios vary although nothing
+    varies in time): the first step reads it linear, so the default is what it was without them."""
+    assert QNILC_PRESETS[DEFAULT_PRESET].window_gains is True
+    base = CampaignConfig(max_iterations=5, seed=0)
+    without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], window_gains=False))
+    mine, other = _trajectories(_zoo("resonance"), [base, without])
+    assert mine == other
+
+
+def test_on_the_corner_window_gains_speed_up_the_late_steps():
+    """The default corner at seed 0: with window gains the worst channel (Fz) at k = 3 is 2.42 %
+    against 2.90 % without, and 1 % comes at k = 4 (5 playouts) instead of k = 5."""
+    from conftest import playouts_to_tolerance
+    base = CampaignConfig(max_iterations=6, seed=0)
+    without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], window_gains=False))
+    mine, other = _trajectories(_zoo("corner"), [base, without])
+    assert mine[3] < 0.9 * other[3], (mine, other)
+    p_mine, p_without = playouts_to_tolerance(_zoo("corner"), [base, without])
+    assert p_mine is not None and p_without is not None and p_mine < p_without, (p_mine, p_without)
+
+
+def test_a_campaign_with_window_gains_resumes_from_any_checkpoint_as_the_uninterrupted_one(tmp_path):
+    from test_campaign_state import Checkpoints
+    from ilc_drivefile.core.targets import default_target_for
+    make = _zoo("corner")
+    target = default_target_for(make(0).response_channels).data
+    cfg = CampaignConfig(identification_s=16.0, nfft=256, max_iterations=4, seed=0)
+    saver = Checkpoints(tmp_path, cfg)
+    whole = run_campaign(make(1, noise_pct=0.0), target, cfg, saver)
+    memories = [load_state(p)[0].memory for p in saver.paths]
+    assert any(m.window_gain is not None and np.any(m.window_gain != 1.0) for m in memories)   # in force
+    assert any(m.nonlinearity is not None and np.max(m.nonlinearity) > 0.1 for m in memories)
+    for path in saver.paths[2:-1]:
+        state, config, _ = load_state(path)
+        resumed = run_campaign(make(1, noise_pct=0.0), target, config, state=state)
+        assert [r.iteration for r in resumed.iterations] == [r.iteration for r in whole.iterations]
+        for a, b in zip(resumed.iterations, whole.iterations):
+            np.testing.assert_allclose(a.rms_error_pct, b.rms_error_pct, rtol=1e-9)
+        assert resumed.playouts == whole.playouts, path.name
