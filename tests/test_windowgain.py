@@ -34,12 +34,14 @@ def test_the_nonlinearity_index_is_zero_for_band_wise_multiples_and_large_for_a_
     gains = np.array([9.0, 8.5 * np.exp(0.3j), 7.0 * np.exp(-0.5j), 9.5, 10.0])      # a complex gain per band
     per_line = np.where(bands >= 0, gains[np.clip(bands, 0, None)], 1.0)
     linear = np.fft.irfft(spec * per_line[:, None], n=n, axis=0)
-    assert np.all(nonlinearity_index(y0, linear, bands) < 1e-6)       # (the square root of rounding)
+    def index(a, b):
+        return nonlinearity_index(np.fft.rfft(a, axis=0), np.fft.rfft(b, axis=0), bands)
+    assert np.all(index(y0, linear) < 1e-6)                                       # (the square root of rounding)
     noisy = linear + 0.005 * linear.std(axis=0) * np.random.default_rng(1).standard_normal(linear.shape)
-    assert np.all(nonlinearity_index(y0, noisy, bands) < 0.01)
+    assert np.all(index(y0, noisy) < 0.01)
     y1 = 10.0 * y0
     y1[:, 1] += 4.0 * y1[:, 1] ** 3 / np.max(np.abs(y1[:, 1])) ** 2                 # channel 1 hardens at level
-    index = nonlinearity_index(y0, y1, bands)
+    index = index(y0, y1)
     assert index[0] < 1e-6 and index[1] > 0.1, index
 
 

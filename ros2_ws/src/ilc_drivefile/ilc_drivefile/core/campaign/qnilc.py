@@ -33,6 +33,7 @@ from typing import Optional
 import numpy as np
 
 from ..ilc import RecordDifference, apply_gains, band_lines, gains_from_pair, search_direction, trusted_gains
+from ..spectra import MEMO, inband_spectrum
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .contact import contact_scale, scale_samples, window_length, window_sums
 from .context import CampaignContext
@@ -152,14 +153,15 @@ class QnilcStrategy:
                 and not mem.windowed and (mem.contact_scale is None or not np.any(mem.contact_scale != 1.0)))
 
     def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
-                        error_lines: Optional[list] = None) -> None:
+                        step_lines: "Optional[list | np.ndarray]" = None) -> None:
         """``contact_scaling``: the contact windows of the accepted pair (:mod:`.contact`).
 
         The step was d = Z e' (e' the target for the planned first step, else the error as
         scaled by the windows then in force) times the played gains, tapered, so the model
         predicted the response change p = taper x (gains applied to e') (Z is the model's
         inverse in band). With band gains p is formed from e''s spectrum on the bands' lines —
-        ``error_lines``, the gain measurement's own, when e' is the error — and transformed back
+        ``step_lines`` when known: the gain measurement's own (a list of channel groups) when e'
+        is the error, the target's (lines x channels) for the planned step — and transformed back
         in single precision (a detector's accuracy; half the time of a double one); p is formed
         a channel at a time, so no record-sized copy is added.
         """
@@ -175,9 +177,12 @@ class QnilcStrategy:
             used = np.flatnonzero(band >= 0)
             lines = int(used[-1]) + 1 if used.size else 0
             per_line = np.where(band[:lines] >= 0, np.asarray(mem.gains)[np.clip(band[:lines], 0, None)], 0.0)
-        known = [blk[:, j] for blk in error_lines for j in range(blk.shape[1])] if error_lines else None
-        if error_lines:
-            error_lines.clear()
+        if isinstance(step_lines, np.ndarray):           # the target's lines (the planned step)
+            known: Optional[list] = [step_lines[:, j] for j in range(step_lines.shape[1])]
+        else:
+            known = [blk[:, j] for blk in step_lines for j in range(blk.shape[1])] if step_lines else None
+            if step_lines:
+                step_lines.clear()
 
         def predicted_change(col: slice) -> np.ndarray:
             """p for one channel: the played gains on e' (its lines when known), tapered."""
@@ -207,14 +212,23 @@ class QnilcStrategy:
                 acc[:, col] = part
         mem.contact_scale = contact_scale(*sums, threshold=self.opt.contact_threshold)
 
-    def _update_window_gains(self, ctx: CampaignContext, state: CampaignState, response: np.ndarray,
-                             response_change: np.ndarray) -> None:
+    def _band_lines(self) -> int:
+        """FFT lines up to the last band's (0 without band gains)."""
+        band = self.rule.band_index if isinstance(self.rule, GainRule) else None
+        used = np.flatnonzero(band >= 0) if band is not None else np.zeros(0)
+        return int(used[-1]) + 1 if used.size else 0
+
+    def _update_window_gains(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
+                             error_lines: Optional[list], target_lines: Optional[np.ndarray]) -> None:
         """``window_gains``: the next step's window gains from the accepted pair (:mod:`.windowgain`).
 
         The planned first step's pair (along Z r, like the initial playout) measures the rig's
-        nonlinearity index; a later pair, on a rig where some channel's index reaches
-        ``nonlinearity_threshold``, the window gains, a channel at a time (no record-sized
-        copy of the error). Elsewhere the next step has none.
+        nonlinearity index from spectra already taken: the response change's (the gain
+        measurement's, a look-up), the initial error's (``error_lines``, the gain measurement's
+        own) and the target's (``target_lines``, shared with the contact windows), Y0 = R - E0.
+        A later pair, on a rig where some channel's index reaches ``nonlinearity_threshold``,
+        gives the window gains, a channel at a time (no record-sized copy of the error).
+        Elsewhere the next step has none.
         """
         mem = state.memory
         mem.window_gain = None
@@ -223,7 +237,14 @@ class QnilcStrategy:
             return
         assert state.response is not None
         if mem.planned:
-            mem.nonlinearity = nonlinearity_index(state.response, response, band)
+            lines = self._band_lines()
+            if error_lines:
+                initial = target_lines - np.concatenate(error_lines, axis=1)
+                error_lines.clear()
+            else:
+                initial = inband_spectrum(state.response, lines)
+            first = initial + inband_spectrum(response_change, lines, memo=MEMO)
+            mem.nonlinearity = nonlinearity_index(initial, first, band)
             return
         if mem.nonlinearity is None or float(np.max(mem.nonlinearity)) < self.opt.nonlinearity_threshold:
             return
@@ -328,7 +349,8 @@ class QnilcStrategy:
         assert mem.equiv is not None
         dy = response - state.response
         e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        error_lines: Optional[list] = [] if self._contact_reuses_error(state) else None
+        first = self.opt.window_gains and mem.planned and self._band_lines() > 0   # the nonlinearity index's pair
+        error_lines: Optional[list] = [] if (self._contact_reuses_error(state) or first) else None
         hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines)
         del e                                                                        # freed before eq 19
         mem.attempts += 1
@@ -344,13 +366,17 @@ class QnilcStrategy:
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
-        if self.opt.contact_scaling and not self.local:
+        contact = self.opt.contact_scaling and not self.local
+        target_lines = (inband_spectrum(ctx.target_ext, self._band_lines())     # e' of the planned step, shared
+                        if mem.planned and (first or contact) and self._band_lines() > 0 else None)
+        if self.opt.window_gains:
+            self._update_window_gains(ctx, state, dy, error_lines if first else None, target_lines)
+        if contact:
             if mem.windowed:                  # p would not be what the step was made from
                 mem.contact_scale = None
             else:
-                self._update_contact(ctx, state, dy, error_lines or None)
-        if self.opt.window_gains:
-            self._update_window_gains(ctx, state, response, dy)
+                self._update_contact(ctx, state, dy, target_lines if mem.planned and target_lines is not None
+                                     else (error_lines or None))
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)

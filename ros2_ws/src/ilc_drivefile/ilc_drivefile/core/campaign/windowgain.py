@@ -29,8 +29,7 @@ import numpy as np
 __all__ = ["nonlinearity_index", "window_sums", "window_gains"]
 
 
-def nonlinearity_index(initial_response: np.ndarray, first_response: np.ndarray,
-                       band_index: np.ndarray) -> np.ndarray:
+def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_index: np.ndarray) -> np.ndarray:
     """Per channel, the share of the first step's response that is not linear in the initial playout's.
 
     Both playouts drive along the same direction (u0 = level Z r, u1 = u0 + G_b Z r with one
@@ -40,38 +39,31 @@ def nonlinearity_index(initial_response: np.ndarray, first_response: np.ndarray,
 
     Parameters
     ----------
-    initial_response, first_response : ndarray
-        y0 and y1, samples x channels (the whole played records).
+    initial_lines, first_lines : ndarray
+        Y0 and Y1, the spectra (``rfft`` lines x channels) of the initial playout's and the
+        first step's responses on at least the bands' lines.
     band_index : ndarray
-        The band of each FFT line (-1: none), as the band gains use
-        (:func:`~ilc_drivefile.core.ilc.band_lines`).
+        The band of each of those lines (-1: none), as the band gains use
+        (:func:`~ilc_drivefile.core.ilc.band_lines`); longer than the spectra is allowed.
 
     Returns
     -------
     ndarray
         Channels, in [0, 1].
     """
-    n, m = first_response.shape
-    band_index = np.asarray(band_index)
-    used = np.flatnonzero(band_index >= 0)
-    out = np.zeros(m)
-    if used.size == 0:
-        return out
-    lines = int(used[-1]) + 1
-    bands = band_index[:lines]
-    for c in range(m):                                  # one channel at a time: no record-sized spectra
-        y0 = np.fft.rfft(initial_response[:, c])[:lines]
-        y1 = np.fft.rfft(first_response[:, c])[:lines]
-        residual = total = 0.0
-        for b in range(int(bands.max()) + 1):
-            sel = bands == b
-            cross = np.vdot(y0[sel], y1[sel])
-            power0 = float(np.vdot(y0[sel], y0[sel]).real)
-            power1 = float(np.vdot(y1[sel], y1[sel]).real)
-            residual += power1 - (abs(cross) ** 2 / power0 if power0 > 0 else 0.0)
-            total += power1
-        out[c] = np.sqrt(max(residual, 0.0) / total) if total > 0 else 0.0
-    return out
+    lines = min(initial_lines.shape[0], first_lines.shape[0], np.asarray(band_index).shape[0])
+    bands = np.asarray(band_index)[:lines]
+    y0, y1 = initial_lines[:lines], first_lines[:lines]
+    residual = np.zeros(y1.shape[1])
+    total = np.zeros(y1.shape[1])
+    for b in range(int(bands.max(initial=-1)) + 1):
+        sel = bands == b
+        cross = np.einsum("lc,lc->c", y0[sel].conj(), y1[sel])
+        power0 = np.einsum("lc,lc->c", y0[sel].conj(), y0[sel]).real
+        power1 = np.einsum("lc,lc->c", y1[sel].conj(), y1[sel]).real
+        residual += power1 - np.where(power0 > 0, np.abs(cross) ** 2 / np.where(power0 > 0, power0, 1.0), 0.0)
+        total += power1
+    return np.where(total > 0, np.sqrt(np.maximum(residual, 0.0) / np.where(total > 0, total, 1.0)), 0.0)
 
 
 def window_sums(error: np.ndarray, response_change: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
