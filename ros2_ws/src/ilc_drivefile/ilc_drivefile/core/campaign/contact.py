@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["window_length", "window_sums", "contact_scale", "scale_samples"]
+__all__ = ["window_length", "window_sums", "contact_scale", "scale_samples", "scale_in_place"]
 
 
 def window_length(window_s: float, sample_rate: float) -> int:
@@ -140,3 +140,32 @@ def scale_samples(scale: np.ndarray, num_samples: int, window: int) -> np.ndarra
         if np.any(scale[:, c] != 1.0):
             out[:, c] = np.interp(t, centres, scale[:, c])
     return out
+
+
+def scale_in_place(x: np.ndarray, scale: np.ndarray, window: int) -> np.ndarray:
+    """``x *= scale_samples(scale, len(x), window)`` a channel at a time, only where a channel's
+    scale is not all 1: no record-sized array of scales (at 24 channels x 30 min, 177 MB each).
+
+    Parameters
+    ----------
+    x : ndarray
+        Samples x channels, float; changed in place.
+    scale : ndarray
+        Windows x channels.
+    window : int
+        Samples per window.
+
+    Returns
+    -------
+    ndarray
+        ``x``.
+    """
+    nw, m = scale.shape
+    if nw == 0:
+        return x
+    centres = (np.arange(nw) + 0.5) * window
+    t = np.arange(x.shape[0])
+    for c in range(m):
+        if np.any(scale[:, c] != 1.0):
+            x[:, c] *= np.interp(t, centres, scale[:, c])
+    return x

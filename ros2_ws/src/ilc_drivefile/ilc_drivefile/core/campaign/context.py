@@ -62,6 +62,19 @@ class CampaignContext:
         if self.num_samples * self.target.shape[1] >= MEMO_MIN_SIZE:     # small records: not worth it
             self._held["spectrum"] = inband_spectrum(self.target_ext, lines)
 
+    def target_lines(self, lines: int) -> np.ndarray:
+        """The played-length target's spectrum on its first ``lines`` lines (lines x channels),
+        a channel at a time: no record-sized copy (the held spectrum when it covers them)."""
+        held: Optional[np.ndarray] = self._held.get("spectrum")
+        if held is not None and held.shape[0] >= lines:
+            return held[:lines].copy()
+        out = np.empty((lines, self.target.shape[1]), dtype=np.complex128)
+        column = np.zeros(self.num_samples)
+        for c in range(self.target.shape[1]):
+            column[self.section] = self.target[:, c]
+            out[:, c] = np.fft.rfft(column)[:lines]
+        return out
+
     def release_target_spectrum(self) -> None:
         self._held.pop("spectrum", None)
 

@@ -33,9 +33,9 @@ from typing import Optional
 import numpy as np
 
 from ..ilc import RecordDifference, apply_gains, band_lines, gains_from_pair, search_direction, trusted_gains
-from ..spectra import MEMO, inband_spectrum
+from ..spectra import MEMO
 from .config import Estimating, GainMode, QnilcOptions, StepMode
-from .contact import contact_scale, scale_samples, window_length, window_sums
+from .contact import contact_scale, scale_in_place, scale_samples, window_length, window_sums
 from .context import CampaignContext
 from .localgain import LocalGainRule
 from .state import CampaignState
@@ -130,17 +130,17 @@ class QnilcStrategy:
         """What a step's gains multiply: d = Z e (eqs 13-14), tapered; for local gains e itself.
 
         With ``window_gains`` e is first scaled by the last pair's window gains, with
-        ``contact_scaling`` down in its contact windows."""
+        ``contact_scaling`` down in its contact windows (in place: ``error`` is the caller's
+        fresh array)."""
         if self.local:
             return error
         assert state.impedance is not None
         gain = state.memory.window_gain
         if self.opt.window_gains and gain is not None:
-            error = error * scale_samples(gain, error.shape[0], window_length(self.opt.window_gain_s, ctx.sample_rate))
+            scale_in_place(error, gain, window_length(self.opt.window_gain_s, ctx.sample_rate))
         scale = state.memory.contact_scale
         if self.opt.contact_scaling and scale is not None and np.any(scale != 1.0):
-            window = window_length(self.opt.contact_window_s, ctx.sample_rate)
-            error = error * scale_samples(scale, error.shape[0], window)
+            scale_in_place(error, scale, window_length(self.opt.contact_window_s, ctx.sample_rate))
         return search_direction(state.impedance, error) * ctx.taper[:, None]
 
     def _contact_reuses_error(self, state: CampaignState) -> bool:
@@ -236,27 +236,36 @@ class QnilcStrategy:
         if self.local or band is None:
             return
         assert state.response is not None
-        if mem.planned:
+        n, m = response_change.shape
+        if mem.planned:                     # a channel at a time: no record-sized spectra added
             lines = self._band_lines()
+            change = MEMO.get(response_change, lines)          # the gain measurement's, not copied
+            known = ([blk[:, j] for blk in error_lines for j in range(blk.shape[1])]
+                     if error_lines and target_lines is not None else None)
+            index = np.zeros(m)
+            for c in range(m):
+                if known is not None:
+                    assert target_lines is not None
+                    initial = target_lines[:, c] - known[c]
+                    known[c] = None
+                else:
+                    initial = np.fft.rfft(state.response[:, c])[:lines]
+                dy = change[:lines, c] if change is not None else np.fft.rfft(response_change[:, c])[:lines]
+                index[c] = nonlinearity_index(initial[:, None], (initial + dy)[:, None], band)[0]
             if error_lines:
-                initial = target_lines - np.concatenate(error_lines, axis=1)
                 error_lines.clear()
-            else:
-                initial = inband_spectrum(state.response, lines)
-            first = initial + inband_spectrum(response_change, lines, memo=MEMO)
-            mem.nonlinearity = nonlinearity_index(initial, first, band)
+            mem.nonlinearity = index
             return
         if mem.nonlinearity is None or float(np.max(mem.nonlinearity)) < self.opt.nonlinearity_threshold:
             return
-        n, m = response_change.shape
         window = window_length(self.opt.window_gain_s, ctx.sample_rate)
-        cross, change = np.zeros((n // window, m)), np.zeros((n // window, m))
+        cross, power = np.zeros((n // window, m)), np.zeros((n // window, m))
         error = ctx.tracking_error(state.response)
         for c in range(m):
             col = slice(c, c + 1)
-            cross[:, col], change[:, col] = gain_window_sums(error.columns(col), response_change[:, col], window)
+            cross[:, col], power[:, col] = gain_window_sums(error.columns(col), response_change[:, col], window)
         lo, hi = self.opt.window_gain_range
-        mem.window_gain = window_gains(cross, change, lo=lo, hi=hi)
+        mem.window_gain = window_gains(cross, power, lo=lo, hi=hi)
 
     # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
@@ -367,7 +376,7 @@ class QnilcStrategy:
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
         contact = self.opt.contact_scaling and not self.local
-        target_lines = (inband_spectrum(ctx.target_ext, self._band_lines())     # e' of the planned step, shared
+        target_lines = (ctx.target_lines(self._band_lines())                    # e' of the planned step, shared
                         if mem.planned and (first or contact) and self._band_lines() > 0 else None)
         if self.opt.window_gains:
             self._update_window_gains(ctx, state, dy, error_lines if first else None, target_lines)
