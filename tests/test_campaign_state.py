@@ -163,12 +163,13 @@ def test_memory_stays_flat_over_iterations():
 
 
 def test_the_suspension_rig_default_campaign_is_the_documented_one():
-    """CampaignConfig() on the default rig: QNILC fast reaches 1 % in 5 iterations, 6 playouts."""
+    """CampaignConfig() on the default rig: the default QNILC reaches 1 % in 4 iterations, 5 playouts
+    (5 and 6 before the window gains)."""
     from ilc_drivefile.core.campaign import identify
     from ilc_drivefile.core.targets import default_target
     est = identify(make_rig("suspension", seed=0), CampaignConfig())
     res = run_campaign(make_rig("suspension", seed=1), default_target().data, estimate=est)
-    assert res.converged and res.converged_at == 5 and res.total_playouts == 6
+    assert res.converged and res.converged_at == 4 and res.total_playouts == 5
 
 
 def test_the_impedance_is_stored_only_where_the_method_updates_it(tmp_path):
