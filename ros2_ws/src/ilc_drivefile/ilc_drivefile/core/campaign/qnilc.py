@@ -150,7 +150,22 @@ class QnilcStrategy:
         mem = state.memory
         return (self.opt.contact_scaling and not self.local and isinstance(self.rule, GainRule)
                 and self.rule.band_index is not None and self.rule.complex_gain and not mem.planned
-                and not mem.windowed and (mem.contact_scale is None or not np.any(mem.contact_scale != 1.0)))
+                and not self._contact_superseded(state)
+                and (mem.contact_scale is None or not np.any(mem.contact_scale != 1.0)))
+
+    def _gives_window_gains(self, state: CampaignState) -> bool:
+        """Whether the accepted pair of the step in progress gives the next step window gains:
+        band gains, not the planned first step, on a rig its first step showed nonlinear."""
+        mem = state.memory
+        return (self.opt.window_gains and not self.local and isinstance(self.rule, GainRule)
+                and self.rule.band_index is not None and not mem.planned and mem.nonlinearity is not None
+                and float(np.max(mem.nonlinearity)) >= self.opt.nonlinearity_threshold)
+
+    def _contact_superseded(self, state: CampaignState) -> bool:
+        """No contact windows from this pair: the step was made with window gains (p would not be
+        what it was made from), or the next one will be (they take over: both scaled down the
+        same overshooting windows, measured on the corner at seed 4, Fz 3.24 against 2.38 %)."""
+        return state.memory.windowed or self._gives_window_gains(state)
 
     def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
                         step_lines: "Optional[list | np.ndarray]" = None) -> None:
@@ -237,7 +252,7 @@ class QnilcStrategy:
             return
         assert state.response is not None
         n, m = response_change.shape
-        if mem.planned:                     # a channel at a time: no record-sized spectra added
+        if mem.planned and self.opt.window_gains:                     # a channel at a time: no record-sized spectra added
             lines = self._band_lines()
             change = MEMO.get(response_change, lines)          # the gain measurement's, not copied
             known = ([blk[:, j] for blk in error_lines for j in range(blk.shape[1])]
@@ -256,7 +271,7 @@ class QnilcStrategy:
                 error_lines.clear()
             mem.nonlinearity = index
             return
-        if mem.nonlinearity is None or float(np.max(mem.nonlinearity)) < self.opt.nonlinearity_threshold:
+        if not self._gives_window_gains(state):
             return
         window = window_length(self.opt.window_gain_s, ctx.sample_rate)
         cross, power = np.zeros((n // window, m)), np.zeros((n // window, m))
@@ -381,7 +396,7 @@ class QnilcStrategy:
         if self.opt.window_gains:
             self._update_window_gains(ctx, state, dy, error_lines if first else None, target_lines)
         if contact:
-            if mem.windowed:                  # p would not be what the step was made from
+            if self._contact_superseded(state):
                 mem.contact_scale = None
             else:
                 self._update_contact(ctx, state, dy, target_lines if mem.planned and target_lines is not None
