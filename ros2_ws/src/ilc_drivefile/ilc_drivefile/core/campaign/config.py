@@ -182,7 +182,8 @@ class QnilcOptions:
         the next step's error is scaled per response channel and window of ``window_gain_s``
         by the last accepted step's hindsight gain there relative to the channel's
         (:mod:`.windowgain`): less where the step overshot, more where it fell short. From the
-        second step's pair on; a step made with window gains is not searched for contact windows.
+        second step's pair on; once they are in force the contact windows are not used. A
+        campaign started from a given drive has no planned first step, so no index: none.
     window_gain_s : float
         ``window_gains``: window length, s (> 0).
     window_gain_range : tuple of float

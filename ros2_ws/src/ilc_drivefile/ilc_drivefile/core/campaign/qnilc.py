@@ -252,7 +252,7 @@ class QnilcStrategy:
             return
         assert state.response is not None
         n, m = response_change.shape
-        if mem.planned and self.opt.window_gains:                     # a channel at a time: no record-sized spectra added
+        if mem.planned and self.opt.window_gains:         # a channel at a time: no record-sized spectra
             lines = self._band_lines()
             change = MEMO.get(response_change, lines)          # the gain measurement's, not copied
             known = ([blk[:, j] for blk in error_lines for j in range(blk.shape[1])]
