@@ -29,6 +29,19 @@ def next_domain_id() -> int:
     return (_DOMAIN_BASE + next(_domains)) % 200 + 20
 
 
+def assert_resumes_as_uninterrupted(make_rig, target, paths, whole) -> None:
+    """Every checkpoint in ``paths``, resumed on a fresh ``make_rig()``, ends as ``whole`` (the
+    uninterrupted campaign's result): the same iterations, errors and playout counts."""
+    from ilc_drivefile.core.campaign import load_state, run_campaign
+    for path in paths:
+        state, config, _ = load_state(path)
+        resumed = run_campaign(make_rig(), target, config, state=state)
+        assert [r.iteration for r in resumed.iterations] == [r.iteration for r in whole.iterations]
+        for a, b in zip(resumed.iterations, whole.iterations):
+            np.testing.assert_allclose(a.rms_error_pct, b.rms_error_pct, rtol=1e-9)
+        assert resumed.playouts == whole.playouts, path.name
+
+
 def playouts_to_tolerance(make_rig, configs, tol: float = 1.0) -> list:
     """Playouts to ``tol`` % in every channel (None: not reached) of each config on the rig
     ``make_rig(seed)`` builds with its default target: one identification (seed 0) shared, the

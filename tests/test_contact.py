@@ -99,6 +99,7 @@ def test_on_a_stiff_rebound_stop_the_default_scales_the_contacts_and_beats_class
 
 
 def test_a_campaign_with_contact_windows_resumes_from_any_checkpoint_as_the_uninterrupted_one(tmp_path):
+    from conftest import assert_resumes_as_uninterrupted
     from test_campaign_state import Checkpoints
     from ilc_drivefile.core.targets import default_target_for
     target = default_target_for(_rebound_rig(0).response_channels).data
@@ -107,10 +108,4 @@ def test_a_campaign_with_contact_windows_resumes_from_any_checkpoint_as_the_unin
     whole = run_campaign(_rebound_rig(1, noise_pct=0.0), target, cfg, saver)
     scales = [load_state(p)[0].memory.contact_scale for p in saver.paths]
     assert any(s is not None and np.any(s < 1.0) for s in scales)          # the windows were in force
-    for path in saver.paths[2:-1]:
-        state, config, _ = load_state(path)
-        resumed = run_campaign(_rebound_rig(1, noise_pct=0.0), target, config, state=state)
-        assert [r.iteration for r in resumed.iterations] == [r.iteration for r in whole.iterations]
-        for a, b in zip(resumed.iterations, whole.iterations):
-            np.testing.assert_allclose(a.rms_error_pct, b.rms_error_pct, rtol=1e-9)
-        assert resumed.playouts == whole.playouts, path.name
+    assert_resumes_as_uninterrupted(lambda: _rebound_rig(1, noise_pct=0.0), target, saver.paths[2:-1], whole)

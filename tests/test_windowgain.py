@@ -114,6 +114,7 @@ def test_on_the_corner_window_gains_speed_up_the_late_steps():
 
 
 def test_a_campaign_with_window_gains_resumes_from_any_checkpoint_as_the_uninterrupted_one(tmp_path):
+    from conftest import assert_resumes_as_uninterrupted
     from test_campaign_state import Checkpoints
     from ilc_drivefile.core.targets import default_target_for
     make = _zoo("corner")
@@ -124,10 +125,4 @@ def test_a_campaign_with_window_gains_resumes_from_any_checkpoint_as_the_uninter
     memories = [load_state(p)[0].memory for p in saver.paths]
     assert any(m.window_gain is not None and np.any(m.window_gain != 1.0) for m in memories)   # in force
     assert any(m.nonlinearity is not None and np.max(m.nonlinearity) > 0.1 for m in memories)
-    for path in saver.paths[2:-1]:
-        state, config, _ = load_state(path)
-        resumed = run_campaign(make(1, noise_pct=0.0), target, config, state=state)
-        assert [r.iteration for r in resumed.iterations] == [r.iteration for r in whole.iterations]
-        for a, b in zip(resumed.iterations, whole.iterations):
-            np.testing.assert_allclose(a.rms_error_pct, b.rms_error_pct, rtol=1e-9)
-        assert resumed.playouts == whole.playouts, path.name
+    assert_resumes_as_uninterrupted(lambda: make(1, noise_pct=0.0), target, saver.paths[2:-1], whole)
