@@ -182,12 +182,17 @@ class QnilcOptions:
         the next step's error is scaled per response channel and window of ``window_gain_s``
         by the last accepted step's hindsight gain there relative to the channel's
         (:mod:`.windowgain`): less where the step overshot, more where it fell short. From the
-        second step's pair on; once they are in force the contact windows are not used. A
+        first step's pair on (its gains in ``first_window_gain_range``); once they are in
+        force the contact windows are not searched for any more (the first step's pair still
+        is). A
         campaign started from a given drive has no planned first step, so no index: none.
     window_gain_s : float
         ``window_gains``: window length, s (> 0).
     window_gain_range : tuple of float
         ``window_gains``: (lo, hi), 0 < lo <= 1 <= hi, the range of a window's relative gain.
+    first_window_gain_range : tuple of float
+        ``window_gains``: the same for the gains from the planned first step's pair, which
+        played from 10 % to full level at once and is trusted less.
     nonlinearity_threshold : float
         ``window_gains``: used only when, in some response channel, at least this share of the
         first step's response is not a per-band multiple of the initial playout's (0..1).
@@ -224,6 +229,7 @@ class QnilcOptions:
     window_gains: bool = False
     window_gain_s: float = 0.5
     window_gain_range: tuple[float, float] = (0.5, 2.0)
+    first_window_gain_range: tuple[float, float] = (0.8, 1.25)
     nonlinearity_threshold: float = 0.1
 
     def __post_init__(self) -> None:
@@ -235,10 +241,11 @@ class QnilcOptions:
         _check("coherence_trust", isinstance(ct, (tuple, list)) and len(ct) == 2 and all(map(_finite, ct))
                and 0 <= ct[0] < ct[1] <= 1, ct)
         object.__setattr__(self, "coherence_trust", (float(ct[0]), float(ct[1])))
-        wr = self.window_gain_range
-        _check("window_gain_range", isinstance(wr, (tuple, list)) and len(wr) == 2 and all(map(_finite, wr))
-               and 0 < wr[0] <= 1 <= wr[1], wr)
-        object.__setattr__(self, "window_gain_range", (float(wr[0]), float(wr[1])))
+        for name in ("window_gain_range", "first_window_gain_range"):
+            wr = getattr(self, name)
+            _check(name, isinstance(wr, (tuple, list)) and len(wr) == 2 and all(map(_finite, wr))
+                   and 0 < wr[0] <= 1 <= wr[1], wr)
+            object.__setattr__(self, name, (float(wr[0]), float(wr[1])))
         _check("step", _finite(self.step) and 0 < self.step <= 1, self.step)
         _check("max_gain", _finite(self.max_gain) and self.max_gain > 0, self.max_gain)
         _check("broyden_min_energy", _finite(self.broyden_min_energy) and 0 <= self.broyden_min_energy < 1,

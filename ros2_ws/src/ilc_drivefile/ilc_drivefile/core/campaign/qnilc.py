@@ -155,17 +155,21 @@ class QnilcStrategy:
 
     def _gives_window_gains(self, state: CampaignState) -> bool:
         """Whether the accepted pair of the step in progress gives the next step window gains:
-        band gains, not the planned first step, on a rig its first step showed nonlinear."""
+        band gains, on a rig its first step showed nonlinear (for the planned first step's
+        pair: once its nonlinearity index is measured)."""
         mem = state.memory
         return (self.opt.window_gains and not self.local and isinstance(self.rule, GainRule)
-                and self.rule.band_index is not None and not mem.planned and mem.nonlinearity is not None
+                and self.rule.band_index is not None and mem.nonlinearity is not None
                 and float(np.max(mem.nonlinearity)) >= self.opt.nonlinearity_threshold)
 
     def _contact_superseded(self, state: CampaignState) -> bool:
         """No contact windows from this pair: the step was made with window gains (p would not be
-        what it was made from), or the next one will be (they take over: both scaled down the
-        same overshooting windows, measured on the corner at seed 4, Fz 3.24 against 2.38 %)."""
-        return state.memory.windowed or self._gives_window_gains(state)
+        what it was made from), or the next one will be from a later pair (they take over: both
+        scaled down the same overshooting windows, measured on the corner at seed 4, Fz 3.24
+        against 2.38 %). The planned first step's pair still gives both (its window gains are
+        narrow, and the contact windows' first correction is what the stiff stops need)."""
+        mem = state.memory
+        return mem.windowed or (not mem.planned and self._gives_window_gains(state))
 
     def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
                         step_lines: "Optional[list | np.ndarray]" = None) -> None:
@@ -237,13 +241,13 @@ class QnilcStrategy:
                              error_lines: Optional[list], target_lines: Optional[np.ndarray]) -> None:
         """``window_gains``: the next step's window gains from the accepted pair (:mod:`.windowgain`).
 
-        The planned first step's pair (along Z r, like the initial playout) measures the rig's
-        nonlinearity index from spectra already taken: the response change's (the gain
+        The planned first step's pair (along Z r, like the initial playout) first measures the
+        rig's nonlinearity index from spectra already taken: the response change's (the gain
         measurement's, a look-up), the initial error's (``error_lines``, the gain measurement's
         own) and the target's (``target_lines``, shared with the contact windows), Y0 = R - E0.
-        A later pair, on a rig where some channel's index reaches ``nonlinearity_threshold``,
-        gives the window gains, a channel at a time (no record-sized copy of the error).
-        Elsewhere the next step has none.
+        Every pair, on a rig where some channel's index reaches ``nonlinearity_threshold``,
+        gives the window gains (the first pair's in ``first_window_gain_range``), a channel at
+        a time (no record-sized copy of the error). Elsewhere the next step has none.
         """
         mem = state.memory
         mem.window_gain = None
@@ -270,7 +274,6 @@ class QnilcStrategy:
             if error_lines:
                 error_lines.clear()
             mem.nonlinearity = index
-            return
         if not self._gives_window_gains(state):
             return
         window = window_length(self.opt.window_gain_s, ctx.sample_rate)
@@ -279,7 +282,7 @@ class QnilcStrategy:
         for c in range(m):
             col = slice(c, c + 1)
             cross[:, col], power[:, col] = gain_window_sums(error.columns(col), response_change[:, col], window)
-        lo, hi = self.opt.window_gain_range
+        lo, hi = self.opt.first_window_gain_range if mem.planned else self.opt.window_gain_range
         mem.window_gain = window_gains(cross, power, lo=lo, hi=hi)
 
     # -- the strategy interface ------------------------------------------------------------
