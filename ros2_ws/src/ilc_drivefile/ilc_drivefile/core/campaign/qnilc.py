@@ -24,7 +24,8 @@ One step from the accepted iteration (u_k, y_k):
    or fell short (:mod:`.windowgain`), also before Z.
 
 The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
-(a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`.
+(a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`;
+items 5 and 6 are :class:`~.errorscale.ErrorScaling`.
 """
 from __future__ import annotations
 
@@ -33,14 +34,11 @@ from typing import Optional
 import numpy as np
 
 from ..ilc import RecordDifference, apply_gains, band_lines, gains_from_pair, search_direction, trusted_gains
-from ..spectra import MEMO
 from .config import Estimating, GainMode, QnilcOptions, StepMode
-from .contact import contact_scale, scale_in_place, scale_samples, window_length, window_sums
 from .context import CampaignContext
+from .errorscale import ErrorScaling
 from .localgain import LocalGainRule
 from .state import CampaignState
-from .windowgain import nonlinearity_index, window_gains
-from .windowgain import window_sums as gain_window_sums
 from .strategy import Outcome, PlayoutRequest, scaled_request
 
 MAX_PLAYS_PER_STEP = 3
@@ -112,6 +110,7 @@ class QnilcStrategy:
             LocalGainRule(ctx, options.gain_window_s, options.max_gain, per_channel=options.local_per_channel)
             if self.local
             else GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain, options.complex_gain))
+        self.scaling = ErrorScaling(options, self.rule, self.local)       # contact windows, window gains
 
     # -- helpers ---------------------------------------------------------------------------
     def _broyden(self, state: CampaignState, drive_step: np.ndarray, response_step: np.ndarray) -> None:
@@ -135,155 +134,8 @@ class QnilcStrategy:
         if self.local:
             return error
         assert state.impedance is not None
-        gain = state.memory.window_gain
-        if self.opt.window_gains and gain is not None:
-            scale_in_place(error, gain, window_length(self.opt.window_gain_s, ctx.sample_rate))
-        scale = state.memory.contact_scale
-        if self.opt.contact_scaling and scale is not None and np.any(scale != 1.0):
-            scale_in_place(error, scale, window_length(self.opt.contact_window_s, ctx.sample_rate))
+        self.scaling.apply(ctx, state.memory, error)
         return search_direction(state.impedance, error) * ctx.taper[:, None]
-
-    def _contact_reuses_error(self, state: CampaignState) -> bool:
-        """Whether the contact windows can take the error's spectrum from the gain measurement:
-        band gains, and the step was made from the error itself (not the planned first step
-        along Z r, not an error scaled by contact windows or window gains)."""
-        mem = state.memory
-        return (self.opt.contact_scaling and not self.local and isinstance(self.rule, GainRule)
-                and self.rule.band_index is not None and self.rule.complex_gain and not mem.planned
-                and not self._contact_superseded(state)
-                and (mem.contact_scale is None or not np.any(mem.contact_scale != 1.0)))
-
-    def _gives_window_gains(self, state: CampaignState) -> bool:
-        """Whether the accepted pair of the step in progress gives the next step window gains:
-        band gains, on a rig its first step showed nonlinear (for the planned first step's
-        pair: once its nonlinearity index is measured)."""
-        mem = state.memory
-        return (self.opt.window_gains and not self.local and isinstance(self.rule, GainRule)
-                and self.rule.band_index is not None and mem.nonlinearity is not None
-                and float(np.max(mem.nonlinearity)) >= self.opt.nonlinearity_threshold)
-
-    def _contact_superseded(self, state: CampaignState) -> bool:
-        """No contact windows from this pair: the step was made with window gains (p would not be
-        what it was made from), or the next one will be from a later pair (they take over: both
-        scaled down the same overshooting windows, measured on the corner at seed 4, Fz 3.24
-        against 2.38 %). The planned first step's pair still gives both (its window gains are
-        narrow, and the contact windows' first correction is what the stiff stops need)."""
-        mem = state.memory
-        return mem.windowed or (not mem.planned and self._gives_window_gains(state))
-
-    def _update_contact(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
-                        step_lines: "Optional[list | np.ndarray]" = None) -> None:
-        """``contact_scaling``: the contact windows of the accepted pair (:mod:`.contact`).
-
-        The step was d = Z e' (e' the target for the planned first step, else the error as
-        scaled by the windows then in force) times the played gains, tapered, so the model
-        predicted the response change p = taper x (gains applied to e') (Z is the model's
-        inverse in band). With band gains p is formed from e''s spectrum on the bands' lines —
-        ``step_lines`` when known: the gain measurement's own (a list of channel groups) when e'
-        is the error, the target's (lines x channels) for the planned step — and transformed back
-        in single precision (a detector's accuracy; half the time of a double one); p is formed
-        a channel at a time, so no record-sized copy is added.
-        """
-        mem = state.memory
-        assert state.response is not None and mem.gains is not None
-        n, m = response_change.shape
-        window = window_length(self.opt.contact_window_s, ctx.sample_rate)
-        sums = [np.zeros((n // window, m)) for _ in range(3)]
-        error = ctx.tracking_error(state.response)
-        old = mem.contact_scale if (mem.contact_scale is not None and not mem.planned) else None
-        band = self.rule.band_index if isinstance(self.rule, GainRule) else None
-        if band is not None:
-            used = np.flatnonzero(band >= 0)
-            lines = int(used[-1]) + 1 if used.size else 0
-            per_line = np.where(band[:lines] >= 0, np.asarray(mem.gains)[np.clip(band[:lines], 0, None)], 0.0)
-        if isinstance(step_lines, np.ndarray):           # the target's lines (the planned step)
-            known: Optional[list] = [step_lines[:, j] for j in range(step_lines.shape[1])]
-        else:
-            known = [blk[:, j] for blk in step_lines for j in range(blk.shape[1])] if step_lines else None
-            if step_lines:
-                step_lines.clear()
-
-        def predicted_change(col: slice) -> np.ndarray:
-            """p for one channel: the played gains on e' (its lines when known), tapered."""
-            if known is not None:
-                spec = known[col.start][:, None]
-                known[col.start] = None             # freed as it is used
-            else:
-                if mem.planned:
-                    e = np.zeros((n, 1))
-                    e[ctx.section] = ctx.target[:, col]
-                else:
-                    e = error.columns(col)
-                    if old is not None and np.any(old[:, col] != 1.0):
-                        e *= scale_samples(old[:, col], n, window)
-                if band is None:
-                    return self.rule.apply(e, mem.gains) * ctx.taper[:, None]
-                spec = np.fft.rfft(e, axis=0)[:lines]
-            buf = np.zeros((n // 2 + 1, 1), dtype=np.complex64)
-            buf[:lines] = spec * per_line[:, None]
-            p = np.fft.irfft(buf, n=n, axis=0)
-            p *= ctx.taper[:, None]
-            return p
-
-        for c in range(m):                          # a channel at a time: a few record columns at most
-            col = slice(c, c + 1)
-            for acc, part in zip(sums, window_sums(response_change[:, col], predicted_change(col), window)):
-                acc[:, col] = part
-        mem.contact_scale = contact_scale(*sums, threshold=self.opt.contact_threshold)
-
-    def _band_lines(self) -> int:
-        """FFT lines up to the last band's (0 without band gains)."""
-        band = self.rule.band_index if isinstance(self.rule, GainRule) else None
-        used = np.flatnonzero(band >= 0) if band is not None else np.zeros(0)
-        return int(used[-1]) + 1 if used.size else 0
-
-    def _update_window_gains(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
-                             error_lines: Optional[list], target_lines: Optional[np.ndarray]) -> None:
-        """``window_gains``: the next step's window gains from the accepted pair (:mod:`.windowgain`).
-
-        The planned first step's pair (along Z r, like the initial playout) first measures the
-        rig's nonlinearity index from spectra already taken: the response change's (the gain
-        measurement's, a look-up), the initial error's (``error_lines``, the gain measurement's
-        own) and the target's (``target_lines``, shared with the contact windows), Y0 = R - E0.
-        Every pair, on a rig where some channel's index reaches ``nonlinearity_threshold``,
-        gives the window gains (the first pair's in ``first_window_gain_range``), a channel at
-        a time (no record-sized copy of the error). Elsewhere the next step has none.
-        """
-        mem = state.memory
-        mem.window_gain = None
-        band = self.rule.band_index if isinstance(self.rule, GainRule) else None
-        if self.local or band is None:
-            return
-        assert state.response is not None
-        n, m = response_change.shape
-        if mem.planned and self.opt.window_gains:         # a channel at a time: no record-sized spectra
-            lines = self._band_lines()
-            change = MEMO.get(response_change, lines)          # the gain measurement's, not copied
-            known = ([blk[:, j] for blk in error_lines for j in range(blk.shape[1])]
-                     if error_lines and target_lines is not None else None)
-            index = np.zeros(m)
-            for c in range(m):
-                if known is not None:
-                    assert target_lines is not None
-                    initial = target_lines[:, c] - known[c]
-                    known[c] = None
-                else:
-                    initial = np.fft.rfft(state.response[:, c])[:lines]
-                dy = change[:lines, c] if change is not None else np.fft.rfft(response_change[:, c])[:lines]
-                index[c] = nonlinearity_index(initial[:, None], (initial + dy)[:, None], band)[0]
-            if error_lines:
-                error_lines.clear()
-            mem.nonlinearity = index
-        if not self._gives_window_gains(state):
-            return
-        window = window_length(self.opt.window_gain_s, ctx.sample_rate)
-        cross, power = np.zeros((n // window, m)), np.zeros((n // window, m))
-        error = ctx.tracking_error(state.response)
-        for c in range(m):
-            col = slice(c, c + 1)
-            cross[:, col], power[:, col] = gain_window_sums(error.columns(col), response_change[:, col], window)
-        lo, hi = self.opt.first_window_gain_range if mem.planned else self.opt.window_gain_range
-        mem.window_gain = window_gains(cross, power, lo=lo, hi=hi)
 
     # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
@@ -376,8 +228,7 @@ class QnilcStrategy:
         assert mem.equiv is not None
         dy = response - state.response
         e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        first = self.opt.window_gains and mem.planned and self._band_lines() > 0   # the nonlinearity index's pair
-        error_lines: Optional[list] = [] if (self._contact_reuses_error(state) or first) else None
+        error_lines: Optional[list] = [] if self.scaling.wants_error_lines(state) else None
         hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines)
         del e                                                                        # freed before eq 19
         mem.attempts += 1
@@ -393,17 +244,7 @@ class QnilcStrategy:
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
-        contact = self.opt.contact_scaling and not self.local
-        target_lines = (ctx.target_lines(self._band_lines())                    # e' of the planned step, shared
-                        if mem.planned and (first or contact) and self._band_lines() > 0 else None)
-        if self.opt.window_gains:
-            self._update_window_gains(ctx, state, dy, error_lines if first else None, target_lines)
-        if contact:
-            if self._contact_superseded(state):
-                mem.contact_scale = None
-            else:
-                self._update_contact(ctx, state, dy, target_lines if mem.planned and target_lines is not None
-                                     else (error_lines or None))
+        self.scaling.after_step(ctx, state, dy, error_lines)
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
