@@ -29,6 +29,11 @@ from .windowgain import window_sums as gain_window_sums
 __all__ = ["ErrorScaling"]
 
 
+def _columns(blocks: list) -> list:
+    """The per-channel lines of spectra kept as channel groups (``gains_from_pair``'s ``error_lines``)."""
+    return [blk[:, j] for blk in blocks for j in range(blk.shape[1])]
+
+
 class ErrorScaling:
     """The contact windows and window gains of one QNILC campaign (``QnilcOptions``
     ``contact_scaling`` and ``window_gains``); ``rule`` is the strategy's gain rule (its
@@ -130,15 +135,13 @@ class ErrorScaling:
         sums = [np.zeros((n // window, m)) for _ in range(3)]
         error = ctx.tracking_error(state.response)
         old = mem.contact_scale if (mem.contact_scale is not None and not mem.planned) else None
-        band = self.band
+        band, lines = self.band, self._lines
         if band is not None:
-            used = np.flatnonzero(band >= 0)
-            lines = int(used[-1]) + 1 if used.size else 0
             per_line = np.where(band[:lines] >= 0, np.asarray(mem.gains)[np.clip(band[:lines], 0, None)], 0.0)
         if isinstance(step_lines, np.ndarray):           # the target's lines (the planned step)
             known: Optional[list] = [step_lines[:, j] for j in range(step_lines.shape[1])]
         else:
-            known = [blk[:, j] for blk in step_lines for j in range(blk.shape[1])] if step_lines else None
+            known = _columns(step_lines) if step_lines else None
             if step_lines:
                 step_lines.clear()
 
@@ -189,15 +192,14 @@ class ErrorScaling:
         mem = state.memory
         mem.window_gain = None
         band = self.band
-        if self.local or band is None:
+        if band is None:                                  # no band gains (or local ones)
             return
         assert state.response is not None
         n, m = response_change.shape
         if mem.planned and self.opt.window_gains:         # a channel at a time: no record-sized spectra
             lines = self.band_lines()
             change = MEMO.get(response_change, lines)          # the gain measurement's, not copied
-            known = ([blk[:, j] for blk in error_lines for j in range(blk.shape[1])]
-                     if error_lines and target_lines is not None else None)
+            known = _columns(error_lines) if error_lines and target_lines is not None else None
             index = np.zeros(m)
             for c in range(m):
                 if known is not None:

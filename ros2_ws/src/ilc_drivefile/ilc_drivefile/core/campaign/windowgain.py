@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .contact import window_sums as contact_window_sums
+
 __all__ = ["nonlinearity_index", "window_sums", "window_gains"]
 
 
@@ -67,7 +69,8 @@ def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_
 
 
 def window_sums(error: np.ndarray, response_change: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per window and channel: <e, dy> and <dy, dy> over whole windows (a last partial window is left out).
+    """Per window and channel: <e, dy> and <dy, dy> over whole windows (a last partial window is
+    left out; :func:`.contact.window_sums` with e as the second record).
 
     Parameters
     ----------
@@ -83,11 +86,8 @@ def window_sums(error: np.ndarray, response_change: np.ndarray, window: int) -> 
     cross, change : ndarray
         Each windows x channels.
     """
-    n, m = response_change.shape
-    nw = n // window
-    e = np.asarray(error[:nw * window], dtype=np.float64).reshape(nw, window, m)
-    d = np.asarray(response_change[:nw * window], dtype=np.float64).reshape(nw, window, m)
-    return np.einsum("wtc,wtc->wc", e, d), np.einsum("wtc,wtc->wc", d, d)
+    cross, _, change = contact_window_sums(response_change, error, window)
+    return cross, change
 
 
 def window_gains(cross: np.ndarray, change: np.ndarray, *, lo: float = 0.5, hi: float = 2.0) -> np.ndarray:
