@@ -1,7 +1,8 @@
 """Window gains (ilc_drivefile.core.campaign.windowgain): the nonlinearity index separates linear
 from nonlinear answers; a window where the step overshot is asked for less next time, one where
-it fell short for more; the default uses them only on a rig its first step showed nonlinear, where
-they speed up the late steps; a campaign with them resumes from any checkpoint."""
+it fell short for more; a channel that wanted a smaller step than the pooled gain gets its own
+ratio where two pairs agree; the default uses them only on a rig its first step showed nonlinear,
+where they speed up the late steps; a campaign with them resumes from any checkpoint."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -11,7 +12,7 @@ import pytest
 
 from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, CampaignConfig, CampaignError, identify,
                                          load_state, run_campaign)
-from ilc_drivefile.core.campaign.windowgain import nonlinearity_index, window_gains, window_sums
+from ilc_drivefile.core.campaign.windowgain import channel_gains, nonlinearity_index, window_gains, window_sums
 from ilc_drivefile.core.ilc import band_lines
 
 FS = 256.0
@@ -50,7 +51,7 @@ def test_a_window_that_overshot_is_asked_for_less_one_that_fell_short_for_more()
     dy = 0.8 * e.copy()                                         # the step removed 80 % everywhere ...
     dy[10 * WINDOW:11 * WINDOW, 0] *= 1.6                       # ... except: overshot in window 10
     dy[25 * WINDOW:26 * WINDOW, 0] *= 0.6                       # and fell short in window 25
-    gains = window_gains(*window_sums(e, dy, WINDOW), lo=0.5, hi=2.0)
+    gains = window_gains(*window_sums(e, dy, WINDOW)[:2], lo=0.5, hi=2.0)
     assert gains.shape == (40, 2)
     np.testing.assert_allclose(gains[:, 1], 1.0, atol=1e-9)     # the other channel: as the channel's own gain
     # the short window answered less, so its ratio is trusted less (weight <dy,dy>_w / (<dy,dy>_w + mean))
@@ -65,15 +66,69 @@ def test_quiet_windows_and_channels_that_did_not_descend_keep_their_error():
     dy = 0.8 * e.copy()
     dy[5 * WINDOW:6 * WINDOW, 0] = 1e-6 * e[5 * WINDOW:6 * WINDOW, 0]   # almost no response change there
     dy[:, 1] = -dy[:, 1]                                                  # the step went the wrong way
-    gains = window_gains(*window_sums(e, dy, WINDOW))
+    gains = window_gains(*window_sums(e, dy, WINDOW)[:2])
     assert gains[5, 0] == pytest.approx(1.0, abs=1e-6)
     assert np.all(gains[:, 1] == 1.0)
     assert window_gains(np.zeros((0, 2)), np.zeros((0, 2))).shape == (0, 2)
 
 
+def test_window_sums_also_give_the_error_power():
+    e, dy = _road(n=10 * WINDOW), 0.5 * _road(n=10 * WINDOW, seed=3)
+    cross, change, power = window_sums(e, dy, WINDOW)
+    np.testing.assert_allclose(cross.sum(axis=0), np.einsum("ij,ij->j", e, dy))
+    np.testing.assert_allclose(change.sum(axis=0), np.einsum("ij,ij->j", dy, dy))
+    np.testing.assert_allclose(power.sum(axis=0), np.einsum("ij,ij->j", e, e))
+
+
+def _channel_sums(step):
+    """<e, dy>, <dy, dy>, <e, e> of three channels whose response change is ``step[c]`` x e_c."""
+    e = _road(n=20 * WINDOW, channels=3, seed=5)
+    dy = e * np.asarray(step)[None, :]
+    return np.einsum("ij,ij->j", e, dy), np.einsum("ij,ij->j", dy, dy), np.einsum("ij,ij->j", e, e)
+
+
+def test_a_channel_that_wanted_a_smaller_step_than_the_pooled_gain_gets_one():
+    """Channel 2 answered 1.6x what the others did (a hardening vertical channel): it wanted a
+    gain 1/1.6 of theirs; the pooled gain sits between, so its ratio is below 1 and theirs above."""
+    w = np.ones(3)
+    scale, ratio = channel_gains(*_channel_sums([1.0, 1.0, 1.6]), w, None)
+    np.testing.assert_array_equal(scale, ratio)                    # the first pair's ratio is used as it is
+    assert ratio[2] < 0.85 and np.all(ratio[:2] > 1.2), ratio
+    beta = 1.0 / np.array([1.0, 1.0, 1.6])
+    cross, change, _ = _channel_sums([1.0, 1.0, 1.6])
+    np.testing.assert_allclose(ratio, beta / (cross.sum() / change.sum()))
+    # equal answers: the channels wanted the pooled gain
+    np.testing.assert_allclose(channel_gains(*_channel_sums([0.8, 0.8, 0.8]), w, None)[0], 1.0)
+    # weights: with channel 2 weighted up the pooled gain moves towards its own
+    assert channel_gains(*_channel_sums([1.0, 1.0, 1.6]), np.array([1.0, 1.0, 3.0]), None)[1][2] > ratio[2]
+
+
+def test_a_ratio_is_used_only_where_the_last_two_pairs_agree_clipped_and_where_the_step_was_coherent():
+    w = np.ones(3)
+    sums = _channel_sums([1.0, 1.0, 1.6])
+    _, first = channel_gains(*sums, w, None)
+    scale, _ = channel_gains(*sums, w, first)                      # the same side of 1: used
+    np.testing.assert_allclose(scale, first)
+    flipped = np.array([0.9, 0.9, 1.3])                           # every channel on the other side last time
+    np.testing.assert_array_equal(channel_gains(*sums, w, flipped)[0], 1.0)
+    assert np.all(channel_gains(*sums, w, np.ones(2))[0] == 1.0)   # a previous ratio of another rig: none
+    clipped = channel_gains(*_channel_sums([1.0, 1.0, 4.0]), w, None, lo=0.8, hi=1.25)[0]
+    np.testing.assert_array_equal(clipped, [1.25, 1.25, 0.8])
+    cross, change, power = sums
+    noisy = power.copy()
+    noisy[2] *= 4.0                                                 # coherence 0.25: its change is not along e
+    np.testing.assert_allclose(channel_gains(cross, change, noisy, w, None, min_coherence=0.5)[0][2], 1.0)
+    wrong_way = cross.copy()
+    wrong_way[1] = -wrong_way[1]                                    # the step went the wrong way in channel 1
+    assert channel_gains(wrong_way, change, power, w, None)[0][1] == 1.0
+    assert np.all(channel_gains(-cross, change, power, w, None)[0] == 1.0)   # no descent pooled: none
+
+
 def test_the_options_are_checked():
     for bad in ({"window_gain_s": 0.0}, {"window_gain_range": (0.0, 2.0)}, {"window_gain_range": (0.5, 0.9)},
-                {"nonlinearity_threshold": 1.5}, {"nonlinearity_threshold": float("nan")}):
+                {"nonlinearity_threshold": 1.5}, {"nonlinearity_threshold": float("nan")},
+                {"channel_gain_range": (0.5, 0.8)}, {"channel_gain_range": (-1.0, 2.0)},
+                {"channel_coherence": 1.2}, {"channel_coherence": float("nan")}):
         with pytest.raises(CampaignError, match=next(iter(bad))):
             replace(QNILC_PRESETS[DEFAULT_PRESET], **bad)
 
@@ -113,6 +168,19 @@ def test_on_the_corner_window_gains_speed_up_the_late_steps():
     assert p_mine is not None and p_without is not None and p_mine < p_without, (p_mine, p_without)
 
 
+def test_on_the_hardening_rigs_channel_gains_save_a_playout():
+    """bump-stop and reference (seed 0): the vertical channel hardens at target level and wants a
+    smaller step than the horizontal ones; with its own ratio 1 % comes a playout sooner (7 -> 6;
+    classical 0.625: 10)."""
+    from conftest import playouts_to_tolerance
+    assert QNILC_PRESETS[DEFAULT_PRESET].channel_gains is True
+    base = CampaignConfig(max_iterations=8, seed=0)
+    without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], channel_gains=False))
+    for rig in ("bump-stop", "reference"):
+        mine, other = playouts_to_tolerance(_zoo(rig), [base, without])
+        assert mine is not None and other is not None and mine < other, (rig, mine, other)
+
+
 def test_a_campaign_with_window_gains_resumes_from_any_checkpoint_as_the_uninterrupted_one(tmp_path):
     from conftest import assert_resumes_as_uninterrupted
     from test_campaign_state import Checkpoints
@@ -125,4 +193,5 @@ def test_a_campaign_with_window_gains_resumes_from_any_checkpoint_as_the_uninter
     memories = [load_state(p)[0].memory for p in saver.paths]
     assert any(m.window_gain is not None and np.any(m.window_gain != 1.0) for m in memories)   # in force
     assert any(m.nonlinearity is not None and np.max(m.nonlinearity) > 0.1 for m in memories)
+    assert any(m.channel_ratio is not None and np.any(m.channel_ratio != 1.0) for m in memories)
     assert_resumes_as_uninterrupted(lambda: make(1, noise_pct=0.0), target, saver.paths[2:-1], whole)

@@ -196,6 +196,16 @@ class QnilcOptions:
     nonlinearity_threshold : float
         ``window_gains``: used only when, in some response channel, at least this share of the
         first step's response is not a per-band multiple of the initial playout's (0..1).
+    channel_gains : bool
+        ``window_gains``: the window gains are also scaled per response channel by the last
+        accepted step's hindsight gain in that channel relative to the pooled one, where the
+        step moved the channel along its error (``channel_coherence``) and the previous pair's
+        ratio was on the same side of 1 (:func:`.windowgain.channel_gains`).
+    channel_gain_range : tuple of float
+        ``channel_gains``: (lo, hi), 0 < lo <= 1 <= hi, the range of a channel's ratio.
+    channel_coherence : float
+        ``channel_gains``: the least squared coherence of a channel's error and response
+        change for its ratio to be used (0..1).
     """
 
     step: float = 0.1
@@ -231,6 +241,9 @@ class QnilcOptions:
     window_gain_range: tuple[float, float] = (0.5, 2.0)
     first_window_gain_range: tuple[float, float] = (0.8, 1.25)
     nonlinearity_threshold: float = 0.1
+    channel_gains: bool = False
+    channel_gain_range: tuple[float, float] = (0.5, 2.0)
+    channel_coherence: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "step_mode", _enum(StepMode, "step_mode", self.step_mode))
@@ -241,7 +254,7 @@ class QnilcOptions:
         _check("coherence_trust", isinstance(ct, (tuple, list)) and len(ct) == 2 and all(map(_finite, ct))
                and 0 <= ct[0] < ct[1] <= 1, ct)
         object.__setattr__(self, "coherence_trust", (float(ct[0]), float(ct[1])))
-        for name in ("window_gain_range", "first_window_gain_range"):
+        for name in ("window_gain_range", "first_window_gain_range", "channel_gain_range"):
             wr = getattr(self, name)
             _check(name, isinstance(wr, (tuple, list)) and len(wr) == 2 and all(map(_finite, wr))
                    and 0 < wr[0] <= 1 <= wr[1], wr)
@@ -271,6 +284,8 @@ class QnilcOptions:
         _check("window_gain_s", _finite(self.window_gain_s) and self.window_gain_s > 0, self.window_gain_s)
         _check("nonlinearity_threshold", _finite(self.nonlinearity_threshold)
                and 0 <= self.nonlinearity_threshold <= 1, self.nonlinearity_threshold)
+        _check("channel_coherence", _finite(self.channel_coherence) and 0 <= self.channel_coherence <= 1,
+               self.channel_coherence)
         bands = self.gain_bands
         _check("gain_bands", len(bands) >= 2 and all(map(_finite, bands)) and all(np.diff(bands) > 0), bands)
 
@@ -318,7 +333,8 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
                        backtrack=True, fallback_gain=0.5),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
                             complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5,
-                            coherence_shrink=True, broyden=False, contact_scaling=True, window_gains=True),
+                            coherence_shrink=True, broyden=False, contact_scaling=True, window_gains=True,
+                            channel_gains=True),
 }
 DEFAULT_PRESET = "complex-band"
 

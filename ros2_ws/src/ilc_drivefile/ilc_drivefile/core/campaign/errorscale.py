@@ -8,7 +8,8 @@ nonlinear, where along the record the step overshot or fell short). :class:`Erro
 the rules' glue to the campaign — which spectra a step's gain measurement should keep for
 them, their update after an accepted step, and their application to the next error; their
 state lives in the campaign's :class:`~.state.StrategyMemory` (``contact_scale``,
-``nonlinearity``, ``window_gain``, ``windowed``), so it is checkpointed with the rest.
+``nonlinearity``, ``window_gain``, ``windowed``, ``channel_ratio``: the window gains carry the
+per-channel ratios of :func:`.windowgain.channel_gains` too), so it is checkpointed with the rest.
 
 Axis convention: records are samples x channels; window values are windows x channels.
 """
@@ -23,7 +24,7 @@ from .config import QnilcOptions
 from .contact import contact_scale, scale_in_place, scale_samples, window_length, window_sums
 from .context import CampaignContext
 from .state import CampaignState, StrategyMemory
-from .windowgain import nonlinearity_index, window_gains
+from .windowgain import channel_gains, nonlinearity_index, window_gains
 from .windowgain import window_sums as gain_window_sums
 
 __all__ = ["ErrorScaling"]
@@ -216,10 +217,17 @@ class ErrorScaling:
         if not self.gives_window_gains(state):
             return
         window = window_length(self.opt.window_gain_s, ctx.sample_rate)
-        cross, power = np.zeros((n // window, m)), np.zeros((n // window, m))
+        cross, power, energy = (np.zeros((n // window, m)) for _ in range(3))
         error = ctx.tracking_error(state.response)
         for c in range(m):
             col = slice(c, c + 1)
-            cross[:, col], power[:, col] = gain_window_sums(error.columns(col), response_change[:, col], window)
+            cross[:, col], power[:, col], energy[:, col] = gain_window_sums(error.columns(col),
+                                                                            response_change[:, col], window)
         lo, hi = self.opt.first_window_gain_range if mem.planned else self.opt.window_gain_range
         mem.window_gain = window_gains(cross, power, lo=lo, hi=hi)
+        if self.opt.channel_gains:
+            lo, hi = self.opt.channel_gain_range
+            scale, mem.channel_ratio = channel_gains(cross.sum(axis=0), power.sum(axis=0), energy.sum(axis=0),
+                                                     ctx.weights, None if mem.planned else mem.channel_ratio,
+                                                     lo=lo, hi=hi, min_coherence=self.opt.channel_coherence)
+            mem.window_gain *= scale[None, :]

@@ -21,7 +21,9 @@ One step from the accepted iteration (u_k, y_k):
    :mod:`.contact`) the next step's error is scaled down before its d = Z e (item 1);
 6. with ``window_gains`` (the default), on a rig whose first step showed it nonlinear: the
    next step's error is scaled per channel and window by where the accepted step overshot
-   or fell short (:mod:`.windowgain`), also before Z.
+   or fell short (:mod:`.windowgain`), also before Z; with ``channel_gains`` (the default)
+   also per channel by its own hindsight gain relative to the pooled one where the last two
+   pairs agree on its side of 1.
 
 The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
 (a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`;

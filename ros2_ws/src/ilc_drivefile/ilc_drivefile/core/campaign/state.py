@@ -61,6 +61,7 @@ class StrategyMemory:
     nonlinearity: Optional[np.ndarray] = None   # per response channel, from the first step (.windowgain)
     window_gain: Optional[np.ndarray] = None    # the next step's error scale per window x response channel (.windowgain)
     windowed: bool = False                      # the step in progress was made with window gains
+    channel_ratio: Optional[np.ndarray] = None  # the last pair's hindsight ratio per response channel (.windowgain)
 
 
 @dataclass

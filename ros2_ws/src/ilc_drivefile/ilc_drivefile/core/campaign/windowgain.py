@@ -13,6 +13,13 @@ shrunk towards 1 where the window's response change is small) as the factor by w
 step's error is scaled there before Z — a window where the step overshot is asked for less,
 one where it fell short for more.
 
+The band gains pool every response channel, so a channel that wanted a smaller step than the
+others (the hardening vertical channel of a corner on its bump stop) gets their compromise:
+:func:`channel_gains` scales the window gains of each channel by its own hindsight gain relative
+to the pooled one, where the step moved it along its error and the previous pair's ratio was on
+the same side of 1 (zoo, variants, random rigs and roads, 241 cases: 14 fewer playouts, 1 more;
+docs/convergence.md, item 8 of "The default method").
+
 Only on a rig shown to be nonlinear: :func:`nonlinearity_index` compares the first step's
 response with the initial playout's (both along Z r, at 10 % and at full level; a linear rig
 answers each band with a complex multiple of the initial response). On the linear rigs (also
@@ -28,7 +35,7 @@ import numpy as np
 
 from .contact import window_sums as contact_window_sums
 
-__all__ = ["nonlinearity_index", "window_sums", "window_gains"]
+__all__ = ["nonlinearity_index", "window_sums", "window_gains", "channel_gains"]
 
 
 def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_index: np.ndarray) -> np.ndarray:
@@ -68,9 +75,10 @@ def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_
     return np.where(total > 0, np.sqrt(np.maximum(residual, 0.0) / np.where(total > 0, total, 1.0)), 0.0)
 
 
-def window_sums(error: np.ndarray, response_change: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per window and channel: <e, dy> and <dy, dy> over whole windows (a last partial window is
-    left out; :func:`.contact.window_sums` with e as the second record).
+def window_sums(error: np.ndarray, response_change: np.ndarray,
+                window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per window and channel: <e, dy>, <dy, dy> and <e, e> over whole windows (a last partial
+    window is left out; :func:`.contact.window_sums` with e as the second record).
 
     Parameters
     ----------
@@ -83,11 +91,11 @@ def window_sums(error: np.ndarray, response_change: np.ndarray, window: int) -> 
 
     Returns
     -------
-    cross, change : ndarray
+    cross, change, error_power : ndarray
         Each windows x channels.
     """
-    cross, _, change = contact_window_sums(response_change, error, window)
-    return cross, change
+    cross, error_power, change = contact_window_sums(response_change, error, window)
+    return cross, change, error_power
 
 
 def window_gains(cross: np.ndarray, change: np.ndarray, *, lo: float = 0.5, hi: float = 2.0) -> np.ndarray:
@@ -123,3 +131,61 @@ def window_gains(cross: np.ndarray, change: np.ndarray, *, lo: float = 0.5, hi: 
     weight = change / (change + change.mean(axis=0, keepdims=True) + 1e-300)
     scale[live] = np.exp(weight[live] * np.log(np.clip(ratio[live], lo, hi)))
     return scale
+
+
+def channel_gains(cross: np.ndarray, change: np.ndarray, error_power: np.ndarray, weights: np.ndarray,
+                  previous: "np.ndarray | None" = None, *, lo: float = 0.5, hi: float = 2.0,
+                  min_coherence: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """The next step's error scale per response channel: its hindsight gain relative to the pooled one.
+
+    The band gains (eq 26 per band) pool every response channel, weighted by w_c^2, so a
+    channel that wanted a smaller or larger step than the others (the vertical channel of a
+    hardening corner, whose horizontal channels want the full step) gets the compromise. With
+    beta_c = <e_c, dy_c> / <dy_c, dy_c> and the pooled real gain beta = sum_c w_c^2 <e_c, dy_c> /
+    sum_c w_c^2 <dy_c, dy_c>, the channel's ratio is beta_c / beta clipped to [``lo``, ``hi``],
+    where the step moved the channel along its error (squared coherence <e, dy>^2 / (<e, e>
+    <dy, dy>) at least ``min_coherence``), else 1. A ratio is used only where it is the first
+    pair's (``previous`` None) or on the same side of 1 as the previous pair's: a channel whose
+    ratio flips from pair to pair (on the full vehicle, where a channel's response change is
+    much of it its neighbours' coupling) keeps 1.
+
+    Parameters
+    ----------
+    cross, change, error_power : ndarray
+        Per channel over the record: <e, dy>, <dy, dy> and <e, e> (e = r - y_k, dy = y_{k+1} - y_k).
+    weights : ndarray
+        The channels' weights w_c, as the band gains use them.
+    previous : ndarray or None
+        The ratio the previous accepted pair returned (None for the first pair).
+    lo, hi : float
+        The range of the ratio, 0 < lo <= 1 <= hi.
+    min_coherence : float
+        The least squared coherence of a channel whose ratio is used.
+
+    Returns
+    -------
+    scale, ratio : ndarray
+        Channels: the scale for the next step's error, and the ratio to pass as ``previous``
+        with the next pair.
+    """
+    cross = np.asarray(cross, dtype=np.float64)
+    change = np.asarray(change, dtype=np.float64)
+    error_power = np.asarray(error_power, dtype=np.float64)
+    w2 = np.broadcast_to(np.asarray(weights, dtype=np.float64) ** 2, cross.shape)
+    pooled_den = float(w2 @ change)
+    pooled = float(w2 @ cross) / pooled_den if pooled_den > 0 else 0.0
+    ratio = np.ones_like(cross)
+    if pooled <= 0:
+        return ratio.copy(), ratio
+    prod = change * error_power
+    coherent = (cross > 0) & (prod > 0)
+    coherence = np.where(coherent, cross ** 2 / np.where(prod > 0, prod, 1.0), 0.0)
+    live = coherent & (coherence >= min_coherence)
+    ratio[live] = np.clip(cross[live] / (change[live] * pooled), lo, hi)
+    if previous is None:
+        return ratio.copy(), ratio
+    previous = np.asarray(previous, dtype=np.float64)
+    if previous.shape != ratio.shape:
+        return np.ones_like(ratio), ratio
+    agree = (ratio - 1.0) * (previous - 1.0) > 0
+    return np.where(agree, ratio, 1.0), ratio
