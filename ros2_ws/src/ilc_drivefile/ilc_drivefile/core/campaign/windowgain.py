@@ -13,8 +13,9 @@ shrunk towards 1 where the window's response change is small) as the factor by w
 step's error is scaled there before Z — a window where the step overshot is asked for less,
 one where it fell short for more.
 
-The band gains pool every response channel, so a channel that wanted a smaller step than the
-others (the hardening vertical channel of a corner on its bump stop) gets their compromise:
+The band gains pool every response channel, so a channel that wanted a different step from the
+others gets their compromise (on a corner on its bump stop the vertical channel, which carries
+most of the energy, sets the pooled gain, and the horizontal ones wanted more or less):
 :func:`channel_gains` scales the window gains of each channel by its own hindsight gain relative
 to the pooled one, where the step moved it along its error and the previous pair's ratio was on
 the same side of 1 (zoo, variants, random rigs and roads, 241 cases: 14 fewer playouts, 1 more;
@@ -139,8 +140,9 @@ def channel_gains(cross: np.ndarray, change: np.ndarray, error_power: np.ndarray
     """The next step's error scale per response channel: its hindsight gain relative to the pooled one.
 
     The band gains (eq 26 per band) pool every response channel, weighted by w_c^2, so a
-    channel that wanted a smaller or larger step than the others (the vertical channel of a
-    hardening corner, whose horizontal channels want the full step) gets the compromise. With
+    channel that wanted a smaller or larger step than the others gets the compromise (on a
+    hardening corner the vertical channel sets the pooled gain; the horizontal ones wanted
+    5-10 % more or less, on the same side pair after pair). With
     beta_c = <e_c, dy_c> / <dy_c, dy_c> and the pooled real gain beta = sum_c w_c^2 <e_c, dy_c> /
     sum_c w_c^2 <dy_c, dy_c>, the channel's ratio is beta_c / beta clipped to [``lo``, ``hi``],
     where the step moved the channel along its error (squared coherence <e, dy>^2 / (<e, e>
