@@ -12,8 +12,9 @@ import pytest
 
 from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, CampaignConfig, CampaignError, identify,
                                          load_state, run_campaign)
-from ilc_drivefile.core.campaign.windowgain import channel_gains, nonlinearity_index, window_gains, window_sums
-from ilc_drivefile.core.ilc import band_lines
+from ilc_drivefile.core.campaign.windowgain import (band_sums, channel_gains, nonlinearity_index, window_gains,
+                                                    window_sums)
+from ilc_drivefile.core.ilc import apply_lines, band_lines, scale_bands
 
 FS = 256.0
 WINDOW = 128
@@ -124,6 +125,58 @@ def test_a_ratio_is_used_only_where_the_last_two_pairs_agree_clipped_and_where_t
     assert np.all(channel_gains(-cross, change, power, w, None)[0] == 1.0)   # no descent pooled: none
 
 
+def test_band_sums_are_the_band_wise_inner_products_and_channel_gains_take_them_per_band():
+    e, dy = _road(n=4096, channels=2), _road(n=4096, channels=2, seed=4)
+    bands = band_lines(4096, FS, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])
+    E, D = np.fft.rfft(e, axis=0), np.fft.rfft(dy, axis=0)
+    cross, change, power = band_sums(E, D, bands)
+    assert cross.shape == (5, 2)
+    sel = bands == 2
+    np.testing.assert_allclose(cross[2], np.real(np.sum(D[sel].conj() * E[sel], axis=0)))
+    np.testing.assert_allclose(change[2], np.sum(np.abs(D[sel]) ** 2, axis=0))
+    np.testing.assert_allclose(power[2], np.sum(np.abs(E[sel]) ** 2, axis=0))
+    # per band, as per channel: a band where channel 1 answered twice as much wants half the gain there
+    cross, change, power = (np.ones((2, 2)) for _ in range(3))
+    cross[1, 1], change[1, 1], power[1, 1] = 2.0, 4.0, 1.0
+    _, ratio = channel_gains(cross, change, power, np.ones(2), None)
+    np.testing.assert_allclose(ratio[0], 1.0)
+    np.testing.assert_allclose(ratio[1], [5 / 3, 5 / 6])      # gains 1 and 1/2 against the pooled 3/5
+    # ones as the previous ratio: nothing is used on the first pair (the band channel gains' rule)
+    assert np.all(channel_gains(cross, change, power, np.ones(2), np.ones((2, 2)))[0] == 1.0)
+
+
+def test_a_band_scale_scales_the_error_spectrum_before_z_band_by_band_and_channel_by_channel():
+    n = 2048
+    rng = np.random.default_rng(3)
+    lines = (rng.standard_normal((400, 2, 2)) + 1j * rng.standard_normal((400, 2, 2)))
+    e = _road(n=n, channels=2)
+    bands = band_lines(n, FS, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])
+    scale = np.array([[1.0, 1.0], [0.5, 1.0], [1.0, 2.0], [1.0, 1.0], [0.7, 1.3]])
+    spec = np.fft.rfft(e, axis=0)
+    scale_bands(spec, bands, scale)
+    per_line = np.where(bands[:, None] >= 0, scale[np.clip(bands, 0, None)], 1.0)
+    np.testing.assert_allclose(spec, np.fft.rfft(e, axis=0) * per_line)
+    prefiltered = np.fft.irfft(np.fft.rfft(e, axis=0) * per_line, n=n, axis=0)
+    np.testing.assert_allclose(apply_lines(lines, e, (bands, scale)), apply_lines(lines, prefiltered), atol=1e-9)
+
+
+def test_band_channel_gains_save_a_playout_on_the_bump_stop_at_seed_1():
+    """bump-stop, identification seed 1, rig noise seed 2: 7 playouts without the band channel
+    gains, 6 with them (classical 0.625: 10)."""
+    from ilc_drivefile.core.targets import default_target_for
+    from rig_sim.core.zoo import make_zoo_rig
+    assert QNILC_PRESETS[DEFAULT_PRESET].band_channel_gains is True
+    base = CampaignConfig(max_iterations=8, seed=1)
+    without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], band_channel_gains=False))
+    target = default_target_for(make_zoo_rig("bump-stop").response_channels).data
+    est = identify(make_zoo_rig("bump-stop", seed=1), base)
+    out = []
+    for cfg in (base, without):
+        res = run_campaign(make_zoo_rig("bump-stop", seed=2), target, cfg, estimate=est)
+        out.append(next((r.playouts_total for r in res.iterations if r.max_rms_error_pct < 1.0), None))
+    assert out[0] is not None and out[1] is not None and out[0] < out[1], out
+
+
 def test_the_options_are_checked():
     for bad in ({"window_gain_s": 0.0}, {"window_gain_range": (0.0, 2.0)}, {"window_gain_range": (0.5, 0.9)},
                 {"nonlinearity_threshold": 1.5}, {"nonlinearity_threshold": float("nan")},
@@ -194,4 +247,5 @@ def test_a_campaign_with_window_gains_resumes_from_any_checkpoint_as_the_uninter
     assert any(m.window_gain is not None and np.any(m.window_gain != 1.0) for m in memories)   # in force
     assert any(m.nonlinearity is not None and np.max(m.nonlinearity) > 0.1 for m in memories)
     assert any(m.channel_ratio is not None and np.any(m.channel_ratio != 1.0) for m in memories)
+    assert any(m.band_channel_gain is not None for m in memories)
     assert_resumes_as_uninterrupted(lambda: make(1, noise_pct=0.0), target, saver.paths[2:-1], whole)

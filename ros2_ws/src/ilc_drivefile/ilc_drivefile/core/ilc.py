@@ -16,23 +16,44 @@ from .spectra import GROUP, MEMO, filter_by_lines, inband_spectrum, record_from_
 class RecordOperator(Protocol):
     """A per-line operator applied to whole records, e.g. :class:`~ilc_drivefile.core.impedance.Impedance`."""
 
-    def apply(self, x: np.ndarray) -> np.ndarray: ...
+    def apply(self, x: np.ndarray, band_scale: "Optional[BandScale]" = None) -> np.ndarray: ...
+
+
+#: (band index per FFT line, scale per band x channel): the input's spectrum scaled band by
+#: band and channel by channel before a per-line operator (:func:`apply_lines`)
+BandScale = tuple[np.ndarray, np.ndarray]
 
 
 #: FFT lines per block of the per-line products (temporaries of a block: lines x N x M)
 LINE_BLOCK = 4096
 
 
-def apply_lines(lines: np.ndarray, x: np.ndarray) -> np.ndarray:
+def apply_lines(lines: np.ndarray, x: np.ndarray, band_scale: Optional[BandScale] = None) -> np.ndarray:
     """Filter the record ``x`` (samples x M) by the per-line matrix ``lines`` (L, N, M).
 
     y = IFFT(H(f) X(f)), the product taken on each FFT line; this treats the record as
     periodic, which is why targets and drives carry ramps at both ends. ``lines`` may cover
     only the first L of the record's lines (the rest are zero). Only those lines of X are
-    made (:mod:`.spectra`), at the precision of ``lines``.
+    made (:mod:`.spectra`), at the precision of ``lines``. ``band_scale`` = (band index per
+    line, scale per band x channel): X is scaled by it band by band first (in place, on the
+    band's contiguous lines; lines outside every band as they are).
     """
     spec = inband_spectrum(x, lines.shape[0], dtype=_work_dtype(lines))
+    if band_scale is not None:
+        scale_bands(spec, *band_scale)
     return record_from_lines(line_matvec(lines, spec), x.shape[0])
+
+
+def scale_bands(spectrum: np.ndarray, band_index: np.ndarray, scale: np.ndarray) -> None:
+    """``spectrum`` (lines x channels) times ``scale[b]`` (per channel) on the lines of band b, in place.
+
+    The bands of :func:`band_lines` are contiguous, ascending line ranges.
+    """
+    bands = np.asarray(band_index)[:spectrum.shape[0]]
+    for b in range(np.asarray(scale).shape[0]):
+        rows = np.flatnonzero(bands == b)
+        if rows.size:
+            spectrum[rows[0]:rows[-1] + 1] *= np.asarray(scale[b], dtype=np.float64).astype(spectrum.real.dtype)
 
 
 def _work_dtype(lines: np.ndarray) -> type:
@@ -55,16 +76,20 @@ def line_matvec(lines: np.ndarray, vectors: np.ndarray, block: int = LINE_BLOCK)
     return out
 
 
-def search_direction(impedance: "np.ndarray | RecordOperator", error: np.ndarray) -> np.ndarray:
+def search_direction(impedance: "np.ndarray | RecordOperator", error: np.ndarray,
+                     band_scale: Optional[BandScale] = None) -> np.ndarray:
     """Search direction d_k = Z_k e_k (paper eqs 13-14; the classical correction of eq 3).
 
     ``impedance`` is an :class:`~ilc_drivefile.core.impedance.Impedance` (any
     :class:`RecordOperator`) or per-line matrices
-    (L, N, M) on the record's first L FFT lines.
+    (L, N, M) on the record's first L FFT lines. ``band_scale``: e's spectrum scaled per band
+    and channel first (:func:`apply_lines`).
     """
     if isinstance(impedance, np.ndarray):
-        return apply_lines(impedance, error)
-    return impedance.apply(error)
+        return apply_lines(impedance, error, band_scale)
+    if band_scale is None:
+        return impedance.apply(error)
+    return impedance.apply(error, band_scale)
 
 
 def classical_update(drive: np.ndarray, impedance_lines: "np.ndarray | RecordOperator", error: np.ndarray,

@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 
 from .frf import FrfEstimate, impedance, interpolate_lines
-from .ilc import active_lines, apply_lines, broyden_lines
+from .ilc import BandScale, active_lines, apply_lines, broyden_lines
 from .spectra import MEMO, inband_spectrum
 
 
@@ -60,11 +60,12 @@ class Impedance:
     def nbytes(self) -> int:
         return int(self.lines.nbytes)
 
-    def apply(self, x: np.ndarray) -> np.ndarray:
-        """Z x for a record ``x`` (num_samples x M): the search direction of eqs 13-14."""
+    def apply(self, x: np.ndarray, band_scale: Optional[BandScale] = None) -> np.ndarray:
+        """Z x for a record ``x`` (num_samples x M): the search direction of eqs 13-14
+        (``band_scale``: x's spectrum scaled per band and channel first, :func:`~.ilc.apply_lines`)."""
         if x.shape[0] != self.num_samples:
             raise ValueError(f"record of {x.shape[0]} samples for an impedance of {self.num_samples}")
-        return apply_lines(self.lines, x)
+        return apply_lines(self.lines, x, band_scale)
 
     def broyden_update(self, drive_step: np.ndarray, response_step: np.ndarray, *,
                        min_relative_energy: float = 1e-4, min_cosine: float = 1e-3,

@@ -201,10 +201,14 @@ class QnilcOptions:
         accepted step's hindsight gain in that channel relative to the pooled one, where the
         step moved the channel along its error (``channel_coherence``) and the previous pair's
         ratio was on the same side of 1 (:func:`.windowgain.channel_gains`).
+    band_channel_gains : bool
+        ``window_gains``: the same ratio per gain band and channel, from the second pair on
+        (the first one's level change would set it), applied to the error's spectrum before Z.
     channel_gain_range : tuple of float
-        ``channel_gains``: (lo, hi), 0 < lo <= 1 <= hi, the range of a channel's ratio.
+        ``channel_gains``, ``band_channel_gains``: (lo, hi), 0 < lo <= 1 <= hi, the range of a
+        channel's ratio.
     channel_coherence : float
-        ``channel_gains``: the least squared coherence of a channel's error and response
+        ``channel_gains``, ``band_channel_gains``: the least squared coherence of a channel's error and response
         change for its ratio to be used (0..1).
     """
 
@@ -242,6 +246,7 @@ class QnilcOptions:
     first_window_gain_range: tuple[float, float] = (0.8, 1.25)
     nonlinearity_threshold: float = 0.1
     channel_gains: bool = False
+    band_channel_gains: bool = False
     channel_gain_range: tuple[float, float] = (0.5, 2.0)
     channel_coherence: float = 0.5
 
@@ -334,7 +339,7 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
                             complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5,
                             coherence_shrink=True, broyden=False, contact_scaling=True, window_gains=True,
-                            channel_gains=True),
+                            channel_gains=True, band_channel_gains=True),
 }
 DEFAULT_PRESET = "complex-band"
 

@@ -24,7 +24,7 @@ from .config import QnilcOptions
 from .contact import contact_scale, scale_in_place, scale_samples, window_length, window_sums
 from .context import CampaignContext
 from .state import CampaignState, StrategyMemory
-from .windowgain import channel_gains, nonlinearity_index, window_gains
+from .windowgain import band_sums, channel_gains, nonlinearity_index, window_gains
 from .windowgain import window_sums as gain_window_sums
 
 __all__ = ["ErrorScaling"]
@@ -191,7 +191,7 @@ class ErrorScaling:
         a time (no record-sized copy of the error). Elsewhere the next step has none.
         """
         mem = state.memory
-        mem.window_gain = None
+        mem.window_gain = mem.band_channel_gain = None
         band = self.band
         if band is None:                                  # no band gains (or local ones)
             return
@@ -231,3 +231,35 @@ class ErrorScaling:
                                                      ctx.weights, None if mem.planned else mem.channel_ratio,
                                                      lo=lo, hi=hi, min_coherence=self.opt.channel_coherence)
             mem.window_gain *= scale[None, :]
+        if self.opt.band_channel_gains:
+            self._update_band_channel_gains(ctx, state, response_change)
+
+    def _update_band_channel_gains(self, ctx: CampaignContext, state: CampaignState,
+                                   response_change: np.ndarray) -> None:
+        """``band_channel_gains``: the ratio of :func:`.windowgain.channel_gains` per gain band and
+        response channel (its sums from the pair's spectra, a channel at a time: the response
+        change's from the gain measurement when it is still known), used from the second pair
+        on where it is on the same side of 1 as the previous pair's."""
+        mem = state.memory
+        assert self.band is not None and state.response is not None
+        lines, m = self.band_lines(), response_change.shape[1]
+        nb = int(self.band.max()) + 1
+        sums = [np.zeros((nb, m)) for _ in range(3)]
+        change = MEMO.get(response_change, lines)
+        error = ctx.tracking_error(state.response)
+        for c in range(m):
+            e = np.fft.rfft(np.asarray(error.columns(slice(c, c + 1)))[:, 0])[:lines]
+            dy = change[:lines, c] if change is not None else np.fft.rfft(response_change[:, c])[:lines]
+            for acc, part in zip(sums, band_sums(e[:, None], dy[:, None], self.band)):
+                acc[:, c] = part[:, 0]
+        lo, hi = self.opt.channel_gain_range
+        previous = np.ones((nb, m)) if mem.planned else mem.band_channel_ratio
+        scale, mem.band_channel_ratio = channel_gains(*sums, ctx.weights, previous, lo=lo, hi=hi,
+                                                      min_coherence=self.opt.channel_coherence)
+        mem.band_channel_gain = scale if np.any(scale != 1.0) else None
+
+    def band_scale(self, mem: StrategyMemory) -> Optional[tuple[np.ndarray, np.ndarray]]:
+        """The band channel gains in force, as ``search_direction``'s ``band_scale`` (None: none)."""
+        if not self.opt.band_channel_gains or self.band is None or mem.band_channel_gain is None:
+            return None
+        return self.band, mem.band_channel_gain

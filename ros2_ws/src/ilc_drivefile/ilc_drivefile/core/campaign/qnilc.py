@@ -137,7 +137,7 @@ class QnilcStrategy:
             return error
         assert state.impedance is not None
         self.scaling.apply(ctx, state.memory, error)
-        return search_direction(state.impedance, error) * ctx.taper[:, None]
+        return search_direction(state.impedance, error, self.scaling.band_scale(state.memory)) * ctx.taper[:, None]
 
     # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:

@@ -62,6 +62,8 @@ class StrategyMemory:
     window_gain: Optional[np.ndarray] = None    # the next step's error scale per window x response channel (.windowgain)
     windowed: bool = False                      # the step in progress was made with window gains
     channel_ratio: Optional[np.ndarray] = None  # the last pair's hindsight ratio per response channel (.windowgain)
+    band_channel_ratio: Optional[np.ndarray] = None  # the same per gain band x response channel
+    band_channel_gain: Optional[np.ndarray] = None   # the next step's error scale per band x channel (None: none)
 
 
 @dataclass

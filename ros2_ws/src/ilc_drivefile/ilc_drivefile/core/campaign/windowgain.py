@@ -36,7 +36,7 @@ import numpy as np
 
 from .contact import window_sums as contact_window_sums
 
-__all__ = ["nonlinearity_index", "window_sums", "window_gains", "channel_gains"]
+__all__ = ["nonlinearity_index", "window_sums", "window_gains", "channel_gains", "band_sums"]
 
 
 def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_index: np.ndarray) -> np.ndarray:
@@ -151,14 +151,19 @@ def channel_gains(cross: np.ndarray, change: np.ndarray, error_power: np.ndarray
     ratio flips from pair to pair (on the full vehicle, where a channel's response change is
     much of it its neighbours' coupling) keeps 1.
 
+    The same per frequency band: sums ``(bands, M)`` (the real part of the band's complex
+    inner products), pooled per band; every leading axis is such a group.
+
     Parameters
     ----------
     cross, change, error_power : ndarray
-        Per channel over the record: <e, dy>, <dy, dy> and <e, e> (e = r - y_k, dy = y_{k+1} - y_k).
+        Per channel (last axis) over the record, or per band and channel: <e, dy>, <dy, dy>
+        and <e, e> (e = r - y_k, dy = y_{k+1} - y_k).
     weights : ndarray
         The channels' weights w_c, as the band gains use them.
     previous : ndarray or None
-        The ratio the previous accepted pair returned (None for the first pair).
+        The ratio the previous accepted pair returned (None for the first pair: its ratio is
+        used as it is; ones: none of it is).
     lo, hi : float
         The range of the ratio, 0 < lo <= 1 <= hi.
     min_coherence : float
@@ -167,23 +172,22 @@ def channel_gains(cross: np.ndarray, change: np.ndarray, error_power: np.ndarray
     Returns
     -------
     scale, ratio : ndarray
-        Channels: the scale for the next step's error, and the ratio to pass as ``previous``
-        with the next pair.
+        The shape of ``cross``: the scale for the next step's error, and the ratio to pass as
+        ``previous`` with the next pair.
     """
     cross = np.asarray(cross, dtype=np.float64)
     change = np.asarray(change, dtype=np.float64)
     error_power = np.asarray(error_power, dtype=np.float64)
-    w2 = np.broadcast_to(np.asarray(weights, dtype=np.float64) ** 2, cross.shape)
-    pooled_den = float(w2 @ change)
-    pooled = float(w2 @ cross) / pooled_den if pooled_den > 0 else 0.0
+    w2 = np.asarray(weights, dtype=np.float64) ** 2
+    pooled_den = change @ w2
+    pooled = np.where(pooled_den > 0, (cross @ w2) / np.where(pooled_den > 0, pooled_den, 1.0), 0.0)
+    pooled = np.asarray(pooled)[..., None]
     ratio = np.ones_like(cross)
-    if pooled <= 0:
-        return ratio.copy(), ratio
     prod = change * error_power
-    coherent = (cross > 0) & (prod > 0)
+    coherent = (cross > 0) & (prod > 0) & (pooled > 0)
     coherence = np.where(coherent, cross ** 2 / np.where(prod > 0, prod, 1.0), 0.0)
     live = coherent & (coherence >= min_coherence)
-    ratio[live] = np.clip(cross[live] / (change[live] * pooled), lo, hi)
+    ratio[live] = np.clip((cross / np.where(live, change * pooled, 1.0))[live], lo, hi)
     if previous is None:
         return ratio.copy(), ratio
     previous = np.asarray(previous, dtype=np.float64)
@@ -191,3 +195,32 @@ def channel_gains(cross: np.ndarray, change: np.ndarray, error_power: np.ndarray
         return np.ones_like(ratio), ratio
     agree = (ratio - 1.0) * (previous - 1.0) > 0
     return np.where(agree, ratio, 1.0), ratio
+
+
+def band_sums(error_lines: np.ndarray, change_lines: np.ndarray,
+              band_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per band and channel: Re <E, DY>, <DY, DY> and <E, E> over the band's FFT lines.
+
+    Parameters
+    ----------
+    error_lines, change_lines : ndarray
+        The spectra (``rfft`` lines x channels, at least the bands' lines) of e and dy.
+    band_index : ndarray
+        The band of each line (-1: none), as the band gains use.
+
+    Returns
+    -------
+    cross, change, error_power : ndarray
+        Each bands x channels.
+    """
+    lines = min(error_lines.shape[0], change_lines.shape[0], np.asarray(band_index).shape[0])
+    bands = np.asarray(band_index)[:lines]
+    nb = int(bands.max(initial=-1)) + 1
+    e, d = error_lines[:lines], change_lines[:lines]
+    out = [np.zeros((nb, e.shape[1])) for _ in range(3)]
+    for b in range(nb):
+        sel = bands == b
+        out[0][b] = np.einsum("lc,lc->c", d[sel].conj(), e[sel]).real
+        out[1][b] = np.einsum("lc,lc->c", d[sel].conj(), d[sel]).real
+        out[2][b] = np.einsum("lc,lc->c", e[sel].conj(), e[sel]).real
+    return out[0], out[1], out[2]
