@@ -216,11 +216,13 @@ def band_sums(error_lines: np.ndarray, change_lines: np.ndarray,
     lines = min(error_lines.shape[0], change_lines.shape[0], np.asarray(band_index).shape[0])
     bands = np.asarray(band_index)[:lines]
     nb = int(bands.max(initial=-1)) + 1
-    e, d = error_lines[:lines], change_lines[:lines]
+    used = bands >= 0
+    idx = bands[used]
+    e, d = error_lines[:lines][used], change_lines[:lines][used]
     out = [np.zeros((nb, e.shape[1])) for _ in range(3)]
-    for b in range(nb):
-        sel = bands == b
-        out[0][b] = np.einsum("lc,lc->c", d[sel].conj(), e[sel]).real
-        out[1][b] = np.einsum("lc,lc->c", d[sel].conj(), d[sel]).real
-        out[2][b] = np.einsum("lc,lc->c", e[sel].conj(), e[sel]).real
+    for c in range(e.shape[1]):                      # bincount per channel: the bands' lines summed
+        ec, dc = e[:, c], d[:, c]
+        out[0][:, c] = np.bincount(idx, weights=dc.real * ec.real + dc.imag * ec.imag, minlength=nb)
+        out[1][:, c] = np.bincount(idx, weights=dc.real ** 2 + dc.imag ** 2, minlength=nb)
+        out[2][:, c] = np.bincount(idx, weights=ec.real ** 2 + ec.imag ** 2, minlength=nb)
     return out[0], out[1], out[2]
