@@ -28,6 +28,7 @@ from typing import Callable
 import numpy as np
 
 from .base import RigModel
+from .zoo import SUSPENSION_NOISE_PCT
 
 __all__ = ["CORNER_RANGES", "VEHICLE_RANGES", "RIG_KINDS", "RandomRig", "draw_rig", "draw_rigs"]
 
@@ -62,8 +63,6 @@ VEHICLE_RANGES: dict[str, tuple[float, float]] = {
 }
 
 RIG_KINDS: dict[str, dict[str, tuple[float, float]]] = {"corner": CORNER_RANGES, "vehicle": VEHICLE_RANGES}
-
-_DEFAULT_NOISE = 0.01
 
 
 @dataclass(frozen=True)
@@ -109,7 +108,7 @@ def draw_rig(kind: str, rng: np.random.Generator, index: int = 0, *, min_keys: i
     drawn = {str(k): float(rng.uniform(*ranges[str(k)])) for k in keys}
     params = dict(drawn)
     scale = params.pop("target_scale", 1.0)
-    noise = params.pop("noise", _DEFAULT_NOISE)
+    noise = params.pop("noise", SUSPENSION_NOISE_PCT)   # both rigs' default
     if "valve_flow_z" in params:
         from .params import SuspensionParams
         flow = list(SuspensionParams().valve_rated_flow)
