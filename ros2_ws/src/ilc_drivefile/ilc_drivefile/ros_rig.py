@@ -30,8 +30,11 @@ from std_srvs.srv import Trigger
 
 #: how long after the first rig is seen the graph is watched for a second one, s (1 s was too
 #: short: on a loaded 2-core machine the second of two running rigs appeared later than that, and
-#: the campaign ran on the first instead of asking which; driving the wrong rig costs more than 3 s)
-DISCOVERY_GRACE_S = 3.0
+#: the campaign ran on the first instead of asking which; 3 s, Fast DDS's default participant
+#: announcement period, still lost that race in 2 of 8 runs when a participant missed the initial
+#: announcement burst and was found only at the next periodic one; 5 s: 0 of 8; driving the wrong
+#: rig costs more than a few seconds)
+DISCOVERY_GRACE_S = 5.0
 #: heartbeat periods of silence after which the rig is dead
 SILENT_PERIODS = 3.0
 #: and at least this long, s: a fast heartbeat (0.1-0.2 s) is late by more than three periods
