@@ -40,6 +40,11 @@ SILENT_PERIODS = 3.0
 #: and at least this long, s: a fast heartbeat (0.1-0.2 s) is late by more than three periods
 #: whenever the ILC process is busy for a moment (an update, a record write, a loaded machine)
 SILENT_MIN_S = 1.0
+#: a gap longer than this between two of the client's own liveness checks (polled every 0.1 s)
+#: means this process stalled (swapping, a stolen CPU, a call holding the GIL); the excess is not
+#: counted as the rig's silence, since the rig's statuses of that time wait unread in our queue
+#: (a CI run once saw "silent for 3.0 s" with a 1 s limit: the check itself had not run for 2 s)
+CLIENT_STALL_S = 0.5
 #: a response in pieces none of which arrived for this long is incomplete (the drive is retried), s
 PIECE_IDLE_S = 30.0
 
@@ -121,9 +126,13 @@ class Heartbeat:
         self.last: Optional[float] = None
         self.intervals: list[float] = []
         self.stated_period = 0.0
+        self.since: Optional[float] = None     # when the current wait began (listen())
+        self.checked: Optional[float] = None   # when dead() last ran
+        self.excused = 0.0                     # this process's own stalls in the current wait, s
 
-    def beat(self, stated_period: float) -> None:
-        now = time.monotonic()
+    def beat(self, stated_period: float, now: Optional[float] = None) -> None:
+        """A status arrived (``now``: its arrival time, default the monotonic clock's now)."""
+        now = time.monotonic() if now is None else now
         if self.last is not None:
             self.intervals = (self.intervals + [now - self.last])[-8:]
         self.last = now
@@ -140,11 +149,39 @@ class Heartbeat:
             return self.stated_period
         return max([1.0] + self.intervals)
 
-    def silent_for(self) -> float:
-        return 0.0 if self.last is None else time.monotonic() - self.last
+    def silent_for(self, now: Optional[float] = None) -> float:
+        """Seconds since the last status (less this process's excused stalls)."""
+        return 0.0 if self.last is None else (time.monotonic() if now is None else now) - self.last
 
-    def dead(self) -> bool:
-        return self.last is not None and self.silent_for() > max(SILENT_PERIODS * self.period, SILENT_MIN_S)
+    def limit(self) -> float:
+        """Silence after which the rig is dead, s: three periods, at least ``SILENT_MIN_S``."""
+        return max(SILENT_PERIODS * self.period, SILENT_MIN_S)
+
+    def listen(self, now: Optional[float] = None) -> None:
+        """A wait for the rig begins: :meth:`dead` is polled from here on."""
+        self.since = self.checked = time.monotonic() if now is None else now
+        self.excused = 0.0
+
+    def dead(self, now: Optional[float] = None) -> bool:
+        """Whether the rig has been silent for longer than :meth:`limit` while we listened.
+
+        A gap of more than ``CLIENT_STALL_S`` since the previous call (or :meth:`listen`) is this
+        process's own stall, not the rig's silence: its excess moves the last status forward (the
+        statuses sent meanwhile are still queued for the executor), and no verdict is given before
+        ``CLIENT_STALL_S`` of listening. A rig that really died is still found, ``limit()`` after
+        the stall.
+        """
+        now = time.monotonic() if now is None else now
+        if self.since is not None and now - self.since < CLIENT_STALL_S:
+            self.checked = now
+            return False
+        if self.checked is not None and self.last is not None:
+            stall = now - self.checked - CLIENT_STALL_S
+            if stall > 0:
+                self.last = min(now, self.last + stall)
+                self.excused += stall
+        self.checked = now
+        return self.last is not None and self.silent_for(now) > self.limit()
 
 
 class RosRig:
@@ -384,7 +421,9 @@ class RosRig:
     def _check_alive(self, info: RigInfo, drive_id: str) -> None:
         if self.heartbeat.dead():
             raise RigError(f"rig {info.name!r} is silent: no status for {self.heartbeat.silent_for():.1f} s "
-                           f"(limit {SILENT_PERIODS:g} periods of {self.heartbeat.period:.3g} s, at least {SILENT_MIN_S:g} s) "
+                           f"(limit {SILENT_PERIODS:g} periods of {self.heartbeat.period:.3g} s, at least {SILENT_MIN_S:g} s"
+                           + (f"; {self.heartbeat.excused:.1f} s of this client's own stalls not counted"
+                              if self.heartbeat.excused > 0.05 else "") + ") "
                            f"during drive {drive_id}")
 
     def _response(self, result: PlayoutResult, drive_id: str, info: RigInfo,
@@ -405,6 +444,7 @@ class RosRig:
     def _wait_result(self, drive_id: str, timeout: float, info: RigInfo) -> Optional[PlayoutResult]:
         deadline = time.monotonic() + timeout
         with self._cond:
+            self.heartbeat.listen()
             while drive_id not in self._results:
                 if self.stop():
                     return self._abort(drive_id)
