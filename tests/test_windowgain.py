@@ -145,6 +145,29 @@ def test_band_sums_are_the_band_wise_inner_products_and_channel_gains_take_them_
     assert np.all(channel_gains(cross, change, power, np.ones(2), np.ones((2, 2)))[0] == 1.0)
 
 
+@pytest.mark.parametrize("complex_gain", [True, False])
+def test_the_gain_measurement_returns_the_band_sums_of_the_spectra_it_took(complex_gain):
+    """gains_from_pair(..., band_channel_sums=[]) gives band_sums of e's and dy's spectra (real and
+    complex band gains, e as a record or made a channel group at a time), and the same gains."""
+    from ilc_drivefile.core.ilc import TrackingError, gains_from_pair
+    channels = 5                                       # more than one channel group
+    e, dy = _road(n=4096, channels=channels), _road(n=4096, channels=channels, seed=4)
+    bands = band_lines(4096, FS, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])
+    lines = int(np.flatnonzero(bands >= 0)[-1]) + 1
+    expected = band_sums(np.fft.rfft(e, axis=0)[:lines], np.fft.rfft(dy, axis=0)[:lines], bands)
+    weights = np.linspace(0.5, 2.0, channels)
+    for error in (e, TrackingError(e, slice(0, e.shape[0]), np.zeros_like(e))):
+        sums: list = []
+        got = gains_from_pair(error, dy, np.ones(5), weights, mode="band", band_index=bands,
+                              complex_gain=complex_gain, band_channel_sums=sums)
+        plain = gains_from_pair(error, dy, np.ones(5), weights, mode="band", band_index=bands,
+                                complex_gain=complex_gain)
+        np.testing.assert_array_equal(got, plain)
+        assert len(sums) == 3 and sums[0].shape == (5, channels)
+        for a, b in zip(sums, expected):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-9 * np.abs(b).max())
+
+
 def test_a_band_scale_scales_the_error_spectrum_before_z_band_by_band_and_channel_by_channel():
     n = 2048
     rng = np.random.default_rng(3)

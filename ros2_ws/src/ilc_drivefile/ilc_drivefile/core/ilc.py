@@ -6,7 +6,7 @@ shape (L, N, M) for an impedance mapping M response channels to N drive channels
 """
 from __future__ import annotations
 
-from typing import Optional, Protocol
+from typing import Callable, Optional, Protocol
 
 import numpy as np
 
@@ -277,8 +277,8 @@ class RecordDifference:
 
 def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
                     mode: str, band_index: np.ndarray | None = None, complex_gain: bool = False,
-                    return_coherence: bool = False,
-                    error_lines: Optional[list] = None) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
+                    return_coherence: bool = False, error_lines: Optional[list] = None,
+                    band_channel_sums: Optional[list] = None) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
     """Optimal gains along a direction from one measured pair (eq 26, generalised).
 
     ``increment`` is the response change caused by the drive change ``played_gain`` * d
@@ -302,10 +302,15 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     ``error_lines`` (complex gains): a list that receives the error's spectrum on the bands'
     lines, one array per channel group in channel order (for a caller that needs it next,
     :mod:`.campaign.contact`, without transforming the error again).
+    ``band_channel_sums`` (mode ``band``): a list that receives, unweighted, per band and response
+    channel, Re <E, DY>, <DY, DY> and <E, E> (three arrays bands x channels, as
+    :func:`.campaign.windowgain.band_sums` of the same spectra), taken from the spectra the
+    gains are measured on (for :mod:`.campaign.errorscale`'s band channel gains).
     """
     if complex_gain:
         return _complex_gains(error, increment, played_gain, weights, mode=mode, band_index=band_index,
-                              return_coherence=return_coherence, error_lines=error_lines)
+                              return_coherence=return_coherence, error_lines=error_lines,
+                              band_channel_sums=band_channel_sums)
     if return_coherence:
         raise ValueError("return_coherence needs complex_gain")
     if isinstance(error, TrackingError):
@@ -324,7 +329,7 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     if mode == "band":
         if band_index is None:
             raise ValueError("band mode needs band_index")
-        num, den, _, tot, _ = _band_sums(increment, error, w, band_index)
+        num, den, _, tot, _ = _band_sums(increment, error, w, band_index, band_channel_sums=band_channel_sums)
         num = num.real
         p = np.broadcast_to(played, (den.size,))
         ok = den > 1e-6 * tot
@@ -333,14 +338,17 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
 
 
 def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray, lines: Optional[int] = None,
-               error_lines: Optional[list] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+               error_lines: Optional[list] = None,
+               on_group: Optional[Callable[[slice, np.ndarray, np.ndarray], None]] = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Per FFT line l < ``lines``: sum_c w_c^2 conj(dE_c) E_c (complex), sum_c w_c^2 |dE_c|^2 and
     sum_c w_c^2 |E_c|^2, and the second summed over every line of the record (the bands'
     energy reference).
 
     Spectra on the first ``lines`` lines only (default all; :func:`.spectra.inband_spectrum`);
     the sum over all lines comes from the samples by Parseval (one-sided: (n sum x^2 + |X_0|^2
-    + |X_n/2|^2) / 2 per channel). ``error_lines``: receives the error's lines per channel group.
+    + |X_n/2|^2) / 2 per channel). ``error_lines``: receives the error's lines per channel group;
+    ``on_group(columns, error_lines, change_lines)`` is called with each group's spectra.
     """
     n = increment.shape[0]
     lines = n // 2 + 1 if lines is None else int(lines)
@@ -360,6 +368,8 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray, li
         if error_lines is not None:
             error_lines.append(ee.copy())          # not a view that would keep the whole rfft alive
         d = de[:, g]
+        if on_group is not None:
+            on_group(g, ee, d)
         num += (d.conj() * ee) @ w2[g]
         den += (d.real ** 2 + d.imag ** 2) @ w2[g]
         eng += (ee.real ** 2 + ee.imag ** 2) @ w2[g]
@@ -369,17 +379,31 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray, li
 
 
 def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weights: np.ndarray,
-               band_index: np.ndarray,
-               error_lines: Optional[list] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, complex]:
+               band_index: np.ndarray, error_lines: Optional[list] = None,
+               band_channel_sums: Optional[list] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, complex]:
     """Per band b: sum over its lines of :func:`_line_sums`' complex numerator, its
     denominator and the error energy; the all-lines energy reference; and the global complex
-    gain over every band's lines (what a band without energy falls back to)."""
+    gain over every band's lines (what a band without energy falls back to).
+    ``band_channel_sums``: see :func:`gains_from_pair`."""
     used = np.flatnonzero(band_index >= 0)
     lines = int(used[-1]) + 1 if used.size else 0
-    num_l, den_l, eng_l, tot = _line_sums(increment, error, weights, lines, error_lines)
     bi = band_index[:lines]
     sel = bi >= 0
     nb = int(band_index.max()) + 1
+    on_group = None
+    if band_channel_sums is not None:
+        per_channel = [np.zeros((nb, increment.shape[1])) for _ in range(3)]
+        idx = bi[sel]
+
+        def on_group(g: slice, ee: np.ndarray, d: np.ndarray) -> None:
+            for j, c in enumerate(range(*g.indices(increment.shape[1]))):   # as windowgain.band_sums
+                ec, dc = ee[sel, j], d[sel, j]
+                per_channel[0][:, c] = np.bincount(idx, weights=dc.real * ec.real + dc.imag * ec.imag, minlength=nb)
+                per_channel[1][:, c] = np.bincount(idx, weights=dc.real ** 2 + dc.imag ** 2, minlength=nb)
+                per_channel[2][:, c] = np.bincount(idx, weights=ec.real ** 2 + ec.imag ** 2, minlength=nb)
+    num_l, den_l, eng_l, tot = _line_sums(increment, error, weights, lines, error_lines, on_group)
+    if band_channel_sums is not None:
+        band_channel_sums.extend(per_channel)
     glob_den = float(den_l[sel].sum())
     glob = complex(num_l[sel].sum()) / glob_den if glob_den > 0 else 0.0
     den = np.bincount(bi[sel], weights=den_l[sel], minlength=nb)
@@ -391,7 +415,8 @@ def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weigh
 
 def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.ndarray, weights: np.ndarray, *,
                    mode: str, band_index: np.ndarray | None, return_coherence: bool = False,
-                   error_lines: Optional[list] = None) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
+                   error_lines: Optional[list] = None,
+                   band_channel_sums: Optional[list] = None) -> "np.ndarray | tuple[np.ndarray, np.ndarray]":
     """Complex gains per band (one band for ``global``): the complex line search of eq 20-21.
 
     Per-line sums on the bands' lines only (:func:`_line_sums`), gathered by ``bincount``.
@@ -405,7 +430,8 @@ def _complex_gains(error: np.ndarray, increment: np.ndarray, played_gain: np.nda
         band_index = np.zeros(total_lines, dtype=np.int64)
     elif mode != "band" or band_index is None:
         raise ValueError("complex gains need mode 'global' or 'band' (with band_index)")
-    num, den, eng, tot, glob = _band_sums(increment, error, w, band_index, error_lines)
+    num, den, eng, tot, glob = _band_sums(increment, error, w, band_index, error_lines,
+                                          band_channel_sums if mode == "band" else None)
     played = np.broadcast_to(np.asarray(played_gain).reshape(-1), (den.size,))
     ok = den > 1e-6 * tot
     gains = played * np.where(ok, num / np.where(ok, den, 1.0), glob)

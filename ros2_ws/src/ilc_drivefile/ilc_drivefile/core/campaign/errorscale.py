@@ -70,17 +70,24 @@ class ErrorScaling:
         :meth:`after_step` (``gains_from_pair(..., error_lines=[])``)."""
         return self.contact_reuses_error(state) or self.measures_nonlinearity(state)
 
+    def wants_band_channel_sums(self) -> bool:
+        """Whether the step's gain measurement should return its per band and channel sums
+        (``gains_from_pair(..., band_channel_sums=[])``) for the band channel gains."""
+        return self.opt.window_gains and self.opt.band_channel_gains and self.band is not None
+
     def after_step(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
-                   error_lines: Optional[list]) -> None:
+                   error_lines: Optional[list], band_channel_sums: Optional[list] = None) -> None:
         """After an accepted step (``state`` still at the pair's start): the window gains and the
-        contact windows for the next step. The planned step's target lines are taken once, for both."""
+        contact windows for the next step. The planned step's target lines are taken once, for both.
+        ``band_channel_sums``: the gain measurement's (:meth:`wants_band_channel_sums`), if taken."""
         mem = state.memory
         first = self.measures_nonlinearity(state)
         contact = self.opt.contact_scaling and not self.local
         target_lines = (ctx.target_lines(self.band_lines())                     # e' of the planned step, shared
                         if mem.planned and (first or contact) and self.band_lines() > 0 else None)
         if self.opt.window_gains:
-            self._update_window_gains(ctx, state, response_change, error_lines if first else None, target_lines)
+            self._update_window_gains(ctx, state, response_change, error_lines if first else None, target_lines,
+                                      band_channel_sums)
         if contact:
             if self.contact_superseded(state):
                 mem.contact_scale = None
@@ -179,7 +186,8 @@ class ErrorScaling:
         return self._lines
 
     def _update_window_gains(self, ctx: CampaignContext, state: CampaignState, response_change: np.ndarray,
-                             error_lines: Optional[list], target_lines: Optional[np.ndarray]) -> None:
+                             error_lines: Optional[list], target_lines: Optional[np.ndarray],
+                             band_channel_sums: Optional[list] = None) -> None:
         """``window_gains``: the next step's window gains from the accepted pair (:mod:`.windowgain`).
 
         The planned first step's pair (along Z r, like the initial playout) first measures the
@@ -232,26 +240,30 @@ class ErrorScaling:
                                                      lo=lo, hi=hi, min_coherence=self.opt.channel_coherence)
             mem.window_gain *= scale[None, :]
         if self.opt.band_channel_gains:
-            self._update_band_channel_gains(ctx, state, response_change)
+            self._update_band_channel_gains(ctx, state, response_change, band_channel_sums)
 
     def _update_band_channel_gains(self, ctx: CampaignContext, state: CampaignState,
-                                   response_change: np.ndarray) -> None:
+                                   response_change: np.ndarray, known: Optional[list] = None) -> None:
         """``band_channel_gains``: the ratio of :func:`.windowgain.channel_gains` per gain band and
-        response channel (its sums from the pair's spectra, a channel at a time: the response
-        change's from the gain measurement when it is still known), used from the second pair
-        on where it is on the same side of 1 as the previous pair's."""
+        response channel, used from the second pair on where it is on the same side of 1 as the
+        previous pair's. Its sums are the gain measurement's (``known``, taken from the spectra
+        it transformed anyway), else made from the pair's spectra a channel at a time (the
+        response change's from the gain measurement when it is still known)."""
         mem = state.memory
         assert self.band is not None and state.response is not None
         lines, m = self.band_lines(), response_change.shape[1]
         nb = int(self.band.max()) + 1
-        sums = [np.zeros((nb, m)) for _ in range(3)]
-        change = MEMO.get(response_change, lines)
-        error = ctx.tracking_error(state.response)
-        for c in range(m):
-            e = np.fft.rfft(np.asarray(error.columns(slice(c, c + 1)))[:, 0])[:lines]
-            dy = change[:lines, c] if change is not None else np.fft.rfft(response_change[:, c])[:lines]
-            for acc, part in zip(sums, band_sums(e[:, None], dy[:, None], self.band)):
-                acc[:, c] = part[:, 0]
+        if known is not None and len(known) == 3 and known[0].shape == (nb, m):
+            sums = list(known)
+        else:
+            sums = [np.zeros((nb, m)) for _ in range(3)]
+            change = MEMO.get(response_change, lines)
+            error = ctx.tracking_error(state.response)
+            for c in range(m):
+                e = np.fft.rfft(np.asarray(error.columns(slice(c, c + 1)))[:, 0])[:lines]
+                dy = change[:lines, c] if change is not None else np.fft.rfft(response_change[:, c])[:lines]
+                for acc, part in zip(sums, band_sums(e[:, None], dy[:, None], self.band)):
+                    acc[:, c] = part[:, 0]
         lo, hi = self.opt.channel_gain_range
         previous = np.ones((nb, m)) if mem.planned else mem.band_channel_ratio
         scale, mem.band_channel_ratio = channel_gains(*sums, ctx.weights, previous, lo=lo, hi=hi,

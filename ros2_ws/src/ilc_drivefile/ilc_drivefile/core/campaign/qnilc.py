@@ -81,13 +81,16 @@ class GainRule:
 
     def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
                                trust: float = 1.0, max_ratio: float = np.inf,
-                               error_lines: Optional[list] = None) -> tuple[np.ndarray, np.ndarray | None]:
+                               error_lines: Optional[list] = None,
+                               band_channel_sums: Optional[list] = None) -> tuple[np.ndarray, np.ndarray | None]:
         """:meth:`measure` and, for complex gains, each band's squared coherence rho_b of the
         response change with the error (``gains_from_pair(..., return_coherence=True)``); None
-        for real gains. ``error_lines``: see :func:`~ilc_drivefile.core.ilc.gains_from_pair`."""
+        for real gains. ``error_lines``, ``band_channel_sums``: see
+        :func:`~ilc_drivefile.core.ilc.gains_from_pair` (the second filled only with band gains)."""
         out = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
                               complex_gain=self.complex_gain, return_coherence=self.complex_gain,
-                              error_lines=error_lines if self.complex_gain else None)
+                              error_lines=error_lines if self.complex_gain else None,
+                              band_channel_sums=band_channel_sums if self.mode is GainMode.BAND else None)
         g, rho = out if self.complex_gain else (out, None)
         return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), self.max_gain), rho
 
@@ -231,7 +234,9 @@ class QnilcStrategy:
         dy = response - state.response
         e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
         error_lines: Optional[list] = [] if self.scaling.wants_error_lines(state) else None
-        hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines)
+        band_channel_sums: Optional[list] = [] if self.scaling.wants_band_channel_sums() else None
+        hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines,
+                                                                band_channel_sums=band_channel_sums)
         del e                                                                        # freed before eq 19
         mem.attempts += 1
         accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
@@ -246,7 +251,7 @@ class QnilcStrategy:
                 or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
-        self.scaling.after_step(ctx, state, dy, error_lines)
+        self.scaling.after_step(ctx, state, dy, error_lines, band_channel_sums)
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)
