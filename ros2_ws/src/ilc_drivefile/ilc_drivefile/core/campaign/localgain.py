@@ -96,9 +96,11 @@ class LocalGainRule:
 
     def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
                                trust: float = 1.0, max_ratio: float = np.inf,
-                               error_lines: Optional[list] = None) -> tuple[np.ndarray, None]:
+                               error_lines: Optional[list] = None,
+                               band_channel_sums: Optional[list] = None) -> tuple[np.ndarray, None]:
         """:meth:`measure`, and no coherence (the real window gains have none; see ``GainRule``);
-        ``error_lines`` is not filled (the window gains take no spectrum of the error)."""
+        ``error_lines`` and ``band_channel_sums`` are not filled (the window gains take no
+        spectrum of the error)."""
         return self.measure(error, increment, played, trust, max_ratio), None
 
     def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
