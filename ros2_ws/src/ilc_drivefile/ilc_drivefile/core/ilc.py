@@ -378,6 +378,37 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray, li
     return num, den, eng, float(per_channel @ w2)
 
 
+def band_sums(error_lines: np.ndarray, change_lines: np.ndarray,
+              band_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per band and channel: Re <E, DY>, <DY, DY> and <E, E> over the band's FFT lines.
+
+    Parameters
+    ----------
+    error_lines, change_lines : ndarray
+        The spectra (``rfft`` lines x channels, at least the bands' lines) of e and dy.
+    band_index : ndarray
+        The band of each line (-1: none), as the band gains use.
+
+    Returns
+    -------
+    cross, change, error_power : ndarray
+        Each bands x channels.
+    """
+    lines = min(error_lines.shape[0], change_lines.shape[0], np.asarray(band_index).shape[0])
+    bands = np.asarray(band_index)[:lines]
+    nb = int(bands.max(initial=-1)) + 1
+    used = bands >= 0
+    idx = bands[used]
+    e, d = error_lines[:lines][used], change_lines[:lines][used]
+    out = [np.zeros((nb, e.shape[1])) for _ in range(3)]
+    for c in range(e.shape[1]):                      # bincount per channel: the bands' lines summed
+        ec, dc = e[:, c], d[:, c]
+        out[0][:, c] = np.bincount(idx, weights=dc.real * ec.real + dc.imag * ec.imag, minlength=nb)
+        out[1][:, c] = np.bincount(idx, weights=dc.real ** 2 + dc.imag ** 2, minlength=nb)
+        out[2][:, c] = np.bincount(idx, weights=ec.real ** 2 + ec.imag ** 2, minlength=nb)
+    return out[0], out[1], out[2]
+
+
 def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weights: np.ndarray,
                band_index: np.ndarray, error_lines: Optional[list] = None,
                band_channel_sums: Optional[list] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, complex]:
@@ -393,14 +424,10 @@ def _band_sums(increment: np.ndarray, error: "np.ndarray | TrackingError", weigh
     on_group = None
     if band_channel_sums is not None:
         per_channel = [np.zeros((nb, increment.shape[1])) for _ in range(3)]
-        idx = bi[sel]
 
         def on_group(g: slice, ee: np.ndarray, d: np.ndarray) -> None:
-            for j, c in enumerate(range(*g.indices(increment.shape[1]))):   # as windowgain.band_sums
-                ec, dc = ee[sel, j], d[sel, j]
-                per_channel[0][:, c] = np.bincount(idx, weights=dc.real * ec.real + dc.imag * ec.imag, minlength=nb)
-                per_channel[1][:, c] = np.bincount(idx, weights=dc.real ** 2 + dc.imag ** 2, minlength=nb)
-                per_channel[2][:, c] = np.bincount(idx, weights=ec.real ** 2 + ec.imag ** 2, minlength=nb)
+            for acc, part in zip(per_channel, band_sums(ee, d, bi)):
+                acc[:, g] = part
     num_l, den_l, eng_l, tot = _line_sums(increment, error, weights, lines, error_lines, on_group)
     if band_channel_sums is not None:
         band_channel_sums.extend(per_channel)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..ilc import band_sums
 from .contact import window_sums as contact_window_sums
 
 __all__ = ["nonlinearity_index", "window_sums", "window_gains", "channel_gains", "band_sums"]
@@ -195,34 +196,3 @@ def channel_gains(cross: np.ndarray, change: np.ndarray, error_power: np.ndarray
         return np.ones_like(ratio), ratio
     agree = (ratio - 1.0) * (previous - 1.0) > 0
     return np.where(agree, ratio, 1.0), ratio
-
-
-def band_sums(error_lines: np.ndarray, change_lines: np.ndarray,
-              band_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per band and channel: Re <E, DY>, <DY, DY> and <E, E> over the band's FFT lines.
-
-    Parameters
-    ----------
-    error_lines, change_lines : ndarray
-        The spectra (``rfft`` lines x channels, at least the bands' lines) of e and dy.
-    band_index : ndarray
-        The band of each line (-1: none), as the band gains use.
-
-    Returns
-    -------
-    cross, change, error_power : ndarray
-        Each bands x channels.
-    """
-    lines = min(error_lines.shape[0], change_lines.shape[0], np.asarray(band_index).shape[0])
-    bands = np.asarray(band_index)[:lines]
-    nb = int(bands.max(initial=-1)) + 1
-    used = bands >= 0
-    idx = bands[used]
-    e, d = error_lines[:lines][used], change_lines[:lines][used]
-    out = [np.zeros((nb, e.shape[1])) for _ in range(3)]
-    for c in range(e.shape[1]):                      # bincount per channel: the bands' lines summed
-        ec, dc = e[:, c], d[:, c]
-        out[0][:, c] = np.bincount(idx, weights=dc.real * ec.real + dc.imag * ec.imag, minlength=nb)
-        out[1][:, c] = np.bincount(idx, weights=dc.real ** 2 + dc.imag ** 2, minlength=nb)
-        out[2][:, c] = np.bincount(idx, weights=ec.real ** 2 + ec.imag ** 2, minlength=nb)
-    return out[0], out[1], out[2]
