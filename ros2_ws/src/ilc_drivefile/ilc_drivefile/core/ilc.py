@@ -304,7 +304,7 @@ def gains_from_pair(error: np.ndarray, increment: np.ndarray, played_gain: np.nd
     :mod:`.campaign.contact`, without transforming the error again).
     ``band_channel_sums`` (mode ``band``): a list that receives, unweighted, per band and response
     channel, Re <E, DY>, <DY, DY> and <E, E> (three arrays bands x channels, as
-    :func:`.campaign.windowgain.band_sums` of the same spectra), taken from the spectra the
+    :func:`band_sums` of the same spectra), taken from the spectra the
     gains are measured on (for :mod:`.campaign.errorscale`'s band channel gains).
     """
     if complex_gain:
