@@ -207,7 +207,7 @@ def test_unknown_zoo_names_are_refused_in_one_line():
 
 
 def test_trusted_gains_are_the_geometric_mean_with_the_model_and_keep_no_descent():
-    from ilc_drivefile.core.ilc import trusted_gains
+    from ilc_drivefile.core.stepgains import trusted_gains
     np.testing.assert_allclose(trusted_gains(np.array([4.0, 0.25]), 0.5), [2.0, 0.5])
     np.testing.assert_allclose(trusted_gains(np.array([4.0, 0.25]), 0.0), [1.0, 1.0])
     g = np.array([4.0 * np.exp(0.4j), 0.0, -0.5 + 0.1j])
@@ -237,7 +237,7 @@ class ScaledInitial(MisleadingInitial):
 def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust():
     """Per band, the first step's drive is alpha_b^t Z r: the gains the initial pair measured
     (about 1.6: the initial playout reads 62.5 %) shrunk in log space by ``initial_trust``."""
-    from ilc_drivefile.core.ilc import band_lines
+    from ilc_drivefile.core.stepgains import band_lines
     target = road_like_target(seconds=8.0)
     first, u0 = {}, None
     for trust in (1.0, 0.5, 0.0):
@@ -314,7 +314,8 @@ def test_a_band_whose_hindsight_gain_collapsed_to_zero_is_retried_at_the_fallbac
 
 
 def test_band_coherence_is_one_where_the_step_explains_the_error_and_small_where_it_does_not():
-    from ilc_drivefile.core.ilc import band_lines, filter_by_lines, gains_from_pair
+    from ilc_drivefile.core.spectra import filter_by_lines
+    from ilc_drivefile.core.stepgains import band_lines, gains_from_pair
     n, fs = 4096, 256.0
     rng = np.random.default_rng(11)
     bands = band_lines(n, fs, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])

@@ -6,8 +6,8 @@ import pytest
 
 from conftest import road_like_target
 from ilc_drivefile.core.campaign import CampaignConfig, QnilcOptions, run_campaign
-from ilc_drivefile.core.ilc import (apply_gains, band_lines, broyden_update, exact_line_search_gain,
-                                    gains_from_pair, optimal_gain, search_direction)
+from ilc_drivefile.core.ilc import broyden_update, exact_line_search_gain, optimal_gain, search_direction
+from ilc_drivefile.core.stepgains import apply_gains, band_lines, gains_from_pair
 from rig_sim.core.published import benign_linear_rig
 
 FS = 256.0

@@ -11,7 +11,8 @@ import pytest
 from ilc_drivefile.core import spectra
 from ilc_drivefile.core.campaign.limits import LimitGuard, largest_scale, within
 from ilc_drivefile.core.frf import FrfEstimate, h1_frf, interpolate_lines, interpolated_matvec
-from ilc_drivefile.core.ilc import apply_lines, broyden_lines, gains_from_pair, line_matvec, weighted_inner
+from ilc_drivefile.core.ilc import apply_lines, broyden_lines, line_matvec, weighted_inner
+from ilc_drivefile.core.stepgains import gains_from_pair
 from ilc_drivefile.core.impedance import Impedance, record_impedance
 from ilc_drivefile.core.signals import relative_rms_error_pct
 
@@ -168,7 +169,7 @@ def _line_gains_reference(error, increment, played, w, band_index, complex_gain)
 
 @pytest.mark.parametrize("complex_gain", [False, True])
 def test_band_gains_from_per_line_sums_equal_the_full_spectra(complex_gain):
-    from ilc_drivefile.core.ilc import band_lines
+    from ilc_drivefile.core.stepgains import band_lines
     n, fs = 2048, 256.0
     e, dy = RNG.standard_normal((n, 3)), RNG.standard_normal((n, 3))
     w = np.array([1.0, 0.5, 2.0])

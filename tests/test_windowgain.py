@@ -14,7 +14,8 @@ from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, Campaign
                                          load_state, run_campaign)
 from ilc_drivefile.core.campaign.windowgain import (band_sums, channel_gains, nonlinearity_index, window_gains,
                                                     window_sums)
-from ilc_drivefile.core.ilc import apply_lines, band_lines, scale_bands
+from ilc_drivefile.core.ilc import apply_lines, scale_bands
+from ilc_drivefile.core.stepgains import band_lines
 
 FS = 256.0
 WINDOW = 128
@@ -149,7 +150,8 @@ def test_band_sums_are_the_band_wise_inner_products_and_channel_gains_take_them_
 def test_the_gain_measurement_returns_the_band_sums_of_the_spectra_it_took(complex_gain):
     """gains_from_pair(..., band_channel_sums=[]) gives band_sums of e's and dy's spectra (real and
     complex band gains, e as a record or made a channel group at a time), and the same gains."""
-    from ilc_drivefile.core.ilc import TrackingError, gains_from_pair
+    from ilc_drivefile.core.ilc import TrackingError
+    from ilc_drivefile.core.stepgains import gains_from_pair
     channels = 5                                       # more than one channel group
     e, dy = _road(n=4096, channels=channels), _road(n=4096, channels=channels, seed=4)
     bands = band_lines(4096, FS, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])

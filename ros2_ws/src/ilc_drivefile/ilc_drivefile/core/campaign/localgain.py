@@ -31,7 +31,8 @@ from typing import Optional
 
 import numpy as np
 
-from ..ilc import search_direction, trusted_gains
+from ..ilc import search_direction
+from ..stepgains import trusted_gains
 from .context import CampaignContext
 
 
@@ -77,7 +78,7 @@ class LocalGainRule:
     def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0,
                 max_ratio: float = np.inf) -> np.ndarray:
         """Hindsight gains g beta (see the module docstring) of a step that played ``played``,
-        shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.ilc.trusted_gains`), then clipped."""
+        shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.stepgains.trusted_gains`), then clipped."""
         w2 = self.weights[None, :] ** 2
         num = self._window_sums(increment * error * w2)
         den = self._window_sums(increment * increment * w2)

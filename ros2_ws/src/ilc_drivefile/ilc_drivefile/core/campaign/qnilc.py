@@ -35,7 +35,8 @@ from typing import Optional
 
 import numpy as np
 
-from ..ilc import RecordDifference, apply_gains, band_lines, gains_from_pair, search_direction, trusted_gains
+from ..ilc import RecordDifference, search_direction
+from ..stepgains import apply_gains, band_lines, gains_from_pair, trusted_gains
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .context import CampaignContext
 from .errorscale import ErrorScaling
@@ -76,7 +77,7 @@ class GainRule:
     def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0,
                 max_ratio: float = np.inf) -> np.ndarray:
         """Gains along a direction from the response change ``increment`` that ``played`` x d caused,
-        shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.ilc.trusted_gains`), then clipped."""
+        shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.stepgains.trusted_gains`), then clipped."""
         return self.measure_with_coherence(error, increment, played, trust, max_ratio)[0]
 
     def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
@@ -86,7 +87,7 @@ class GainRule:
         """:meth:`measure` and, for complex gains, each band's squared coherence rho_b of the
         response change with the error (``gains_from_pair(..., return_coherence=True)``); None
         for real gains. ``error_lines``, ``band_channel_sums``: see
-        :func:`~ilc_drivefile.core.ilc.gains_from_pair` (the second filled only with band gains)."""
+        :func:`~ilc_drivefile.core.stepgains.gains_from_pair` (the second filled only with band gains)."""
         out = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
                               complex_gain=self.complex_gain, return_coherence=self.complex_gain,
                               error_lines=error_lines if self.complex_gain else None,

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..ilc import band_sums
+from ..stepgains import band_sums
 from .contact import window_sums as contact_window_sums
 
 __all__ = ["nonlinearity_index", "window_sums", "window_gains", "channel_gains", "band_sums"]
@@ -55,7 +55,7 @@ def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_
         first step's responses on at least the bands' lines.
     band_index : ndarray
         The band of each of those lines (-1: none), as the band gains use
-        (:func:`~ilc_drivefile.core.ilc.band_lines`); longer than the spectra is allowed.
+        (:func:`~ilc_drivefile.core.stepgains.band_lines`); longer than the spectra is allowed.
 
     Returns
     -------
