@@ -241,7 +241,7 @@ def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust():
     target = road_like_target(seconds=8.0)
     first, u0 = {}, None
     for trust in (1.0, 0.5, 0.0):
-        opt = replace(QNILC_PRESETS[DEFAULT_PRESET], initial_trust=trust)
+        opt = replace(QNILC_PRESETS[DEFAULT_PRESET], initial_trust=trust, initial_shape=0.0)   # Z r alone
         res = run_campaign(ScaledInitial(0.625), target, _small(max_iterations=1, qnilc=opt), keep_histories=True)
         first[trust], u0 = res.iterations[1].drive, res.iterations[0].drive
     n = u0.shape[0]
@@ -351,7 +351,8 @@ def test_on_a_sharp_mode_the_default_keeps_the_identified_model_and_keeps_up_wit
     """A linear rig with a zeta = 0.005 mode at 11 Hz (half-power bandwidth 0.11 Hz, rings 2.9 s):
     the record's per-line secants at the mode are smeared by leakage, so Broyden's update (eq 19)
     corrupts Z there. The default does not update Z and needs no more playouts than the fixed
-    gain 0.625, the best classical gain on this rig; with Broyden's update it needed 12 against 7."""
+    gain 0.625, the best classical gain on this rig; with Broyden's update it needed 12 against 7
+    (measured without the first step's shape correction, as then: with it both need 6)."""
     from conftest import playouts_to_tolerance
     from rig_sim.core.zoo import resonance_rig
 
@@ -360,9 +361,10 @@ def test_on_a_sharp_mode_the_default_keeps_the_identified_model_and_keeps_up_wit
 
     base = CampaignConfig(max_iterations=12, seed=0)
     assert QNILC_PRESETS[DEFAULT_PRESET].broyden is False
-    with_broyden = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], broyden=True))
-    p_mine, p_classical, p_broyden = playouts_to_tolerance(
-        rig, [base, replace(base, method="classical", gain=0.625), with_broyden])
-    assert p_mine is not None and p_classical is not None
-    assert p_mine <= p_classical, (p_mine, p_classical)
-    assert p_broyden is None or p_broyden > p_mine, (p_broyden, p_mine)     # the update is what costs
+    no_shape = replace(QNILC_PRESETS[DEFAULT_PRESET], initial_shape=0.0)
+    p_mine, p_classical, p_no_shape, p_broyden = playouts_to_tolerance(
+        rig, [base, replace(base, method="classical", gain=0.625), replace(base, qnilc=no_shape),
+              replace(base, qnilc=replace(no_shape, broyden=True))])
+    assert p_mine is not None and p_classical is not None and p_no_shape is not None
+    assert p_mine <= p_classical and p_no_shape <= p_classical, (p_mine, p_no_shape, p_classical)
+    assert p_broyden is None or p_broyden > p_no_shape, (p_broyden, p_no_shape)     # the update is what costs

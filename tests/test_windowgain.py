@@ -20,6 +20,9 @@ from ilc_drivefile.core.stepgains import band_lines
 FS = 256.0
 WINDOW = 128
 
+#: the default without the first step's shape correction (the rules below were measured so)
+_NO_SHAPE = replace(QNILC_PRESETS[DEFAULT_PRESET], initial_shape=0.0)
+
 
 def _road(n=8192, channels=2, seed=0):
     rng = np.random.default_rng(seed)
@@ -187,12 +190,13 @@ def test_a_band_scale_scales_the_error_spectrum_before_z_band_by_band_and_channe
 
 def test_band_channel_gains_save_a_playout_on_the_bump_stop_at_seed_1():
     """bump-stop, identification seed 1, rig noise seed 2: 7 playouts without the band channel
-    gains, 6 with them (classical 0.625: 10)."""
+    gains, 6 with them (classical 0.625: 10). Measured, as when they came in, without the first
+    step's shape correction (``initial_shape`` 0; with it both need 7)."""
     from ilc_drivefile.core.targets import default_target_for
     from rig_sim.core.zoo import make_zoo_rig
     assert QNILC_PRESETS[DEFAULT_PRESET].band_channel_gains is True
-    base = CampaignConfig(max_iterations=8, seed=1)
-    without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], band_channel_gains=False))
+    base = CampaignConfig(max_iterations=8, seed=1, qnilc=_NO_SHAPE)
+    without = replace(base, qnilc=replace(_NO_SHAPE, band_channel_gains=False))
     target = default_target_for(make_zoo_rig("bump-stop").response_channels).data
     est = identify(make_zoo_rig("bump-stop", seed=1), base)
     out = []
@@ -236,10 +240,11 @@ def test_on_a_linear_rig_the_default_never_uses_window_gains():
 
 def test_on_the_corner_window_gains_speed_up_the_late_steps():
     """The default corner at seed 0: with window gains the worst channel (Fz) at k = 3 is 2.42 %
-    against 2.90 % without, and 1 % comes at k = 4 (5 playouts) instead of k = 5."""
+    against 2.90 % without, and 1 % comes at k = 4 (5 playouts) instead of k = 5 (without the
+    first step's shape correction, as when they came in; with it both need 5)."""
     from conftest import playouts_to_tolerance
-    base = CampaignConfig(max_iterations=6, seed=0)
-    without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], window_gains=False))
+    base = CampaignConfig(max_iterations=6, seed=0, qnilc=_NO_SHAPE)
+    without = replace(base, qnilc=replace(_NO_SHAPE, window_gains=False))
     mine, other = _trajectories(_zoo("corner"), [base, without])
     assert mine[3] < 0.9 * other[3], (mine, other)
     p_mine, p_without = playouts_to_tolerance(_zoo("corner"), [base, without])
@@ -249,11 +254,11 @@ def test_on_the_corner_window_gains_speed_up_the_late_steps():
 def test_on_the_hardening_rigs_channel_gains_save_a_playout():
     """bump-stop and reference (seed 0): the vertical channel hardens at target level and wants a
     smaller step than the horizontal ones; with its own ratio 1 % comes a playout sooner (7 -> 6;
-    classical 0.625: 10)."""
+    classical 0.625: 10; without the first step's shape correction, as when they came in)."""
     from conftest import playouts_to_tolerance
     assert QNILC_PRESETS[DEFAULT_PRESET].channel_gains is True
-    base = CampaignConfig(max_iterations=8, seed=0)
-    without = replace(base, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], channel_gains=False))
+    base = CampaignConfig(max_iterations=8, seed=0, qnilc=_NO_SHAPE)
+    without = replace(base, qnilc=replace(_NO_SHAPE, channel_gains=False))
     for rig in ("bump-stop", "reference"):
         mine, other = playouts_to_tolerance(_zoo(rig), [base, without])
         assert mine is not None and other is not None and mine < other, (rig, mine, other)

@@ -128,6 +128,13 @@ class QnilcOptions:
         ``initial_trust`` < 1: the shrunk first gain is at most this many times the measured
         one, so the response the initial pair predicts for the first step is at most this
         many times the target (>= 1).
+    initial_shape : float
+        ``initial_estimate`` with complex band gains: the share of the initial playout's
+        *shape error* the first step corrects too, 0..1 (0: none). e_s = r / alpha_b - y0 / level
+        is what the initial playout extrapolated to target level leaves beyond the pair's gain
+        per band (:mod:`~ilc_drivefile.core.initialshape`); the first step adds this share of
+        Z e_s, at its own gains. On the full vehicle it is the coupling the band gains cannot
+        learn (docs/convergence.md, item 9 of "The default method").
     second_secant : bool
         The estimating pair updates the impedance too.
     complex_gain : bool
@@ -226,6 +233,7 @@ class QnilcOptions:
     initial_estimate: bool = False
     initial_trust: float = 1.0
     initial_overshoot: float = 1.25
+    initial_shape: float = 0.0
     second_secant: bool = False
     complex_gain: bool = False
     gain_window_s: float = 2.0
@@ -272,6 +280,7 @@ class QnilcOptions:
         _check("adaptive_tolerance", _finite(self.adaptive_tolerance) and self.adaptive_tolerance > 0,
                self.adaptive_tolerance)
         _check("initial_trust", _finite(self.initial_trust) and 0 <= self.initial_trust <= 1, self.initial_trust)
+        _check("initial_shape", _finite(self.initial_shape) and 0 <= self.initial_shape <= 1, self.initial_shape)
         _check("initial_overshoot", isinstance(self.initial_overshoot, (int, float, np.integer, np.floating))
                and not math.isnan(self.initial_overshoot) and self.initial_overshoot >= 1, self.initial_overshoot)
         _check("gain_window_s", _finite(self.gain_window_s) and self.gain_window_s > 0, self.gain_window_s)
@@ -337,7 +346,7 @@ QNILC_PRESETS: dict[str, QnilcOptions] = {
     "complex": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, complex_gain=True,
                        backtrack=True, fallback_gain=0.5),
     "complex-band": replace(_SAFE, initial_estimate=True, estimating=Estimating.HINDSIGHT, gain_mode=GainMode.BAND,
-                            complex_gain=True, backtrack=True, initial_trust=0.5, fallback_gain=0.5,
+                            complex_gain=True, backtrack=True, initial_trust=0.5, initial_shape=0.4, fallback_gain=0.5,
                             coherence_shrink=True, broyden=False, contact_scaling=True, window_gains=True,
                             channel_gains=True, band_channel_gains=True),
 }

@@ -218,7 +218,8 @@ class ErrorScaling:
                 else:
                     initial = np.fft.rfft(state.response[:, c])[:lines]
                 dy = change[:lines, c] if change is not None else np.fft.rfft(response_change[:, c])[:lines]
-                index[c] = nonlinearity_index(initial[:, None], (initial + dy)[:, None], band)[0]
+                shape = mem.shape_lines[:, c:c + 1] if mem.shape_lines is not None else None
+                index[c] = nonlinearity_index(initial[:, None], (initial + dy)[:, None], band, shape)[0]
             if error_lines:
                 error_lines.clear()
             mem.nonlinearity = index

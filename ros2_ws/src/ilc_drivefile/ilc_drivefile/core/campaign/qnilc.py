@@ -36,6 +36,8 @@ from typing import Optional
 import numpy as np
 
 from ..ilc import RecordDifference, search_direction
+from ..initialshape import shape_error_lines
+from ..spectra import MEMO, record_from_lines
 from ..stepgains import apply_gains, band_lines, gains_from_pair, trusted_gains
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .context import CampaignContext
@@ -158,8 +160,31 @@ class QnilcStrategy:
         d0 = self._direction(ctx, state, ctx.target_ext)
         alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]), trust=self.opt.initial_trust,
                                   max_ratio=self.opt.initial_overshoot)
+        gains = clip_gains(alpha - level, self.opt.max_gain)
+        if self.opt.initial_shape > 0 and self.rule.band_index is not None and self.rule.complex_gain:
+            d0 = d0 + self._shape_step(ctx, state, alpha, gains)
         self._broyden(state, state.drive, state.response)
-        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, clip_gains(alpha - level, self.opt.max_gain), alpha
+        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, gains, alpha
+
+    def _shape_step(self, ctx: CampaignContext, state: CampaignState, alpha: np.ndarray,
+                    gains: np.ndarray) -> np.ndarray:
+        """``initial_shape``: the first step's share of Z e_s, the initial playout's shape error
+        (:mod:`~ilc_drivefile.core.initialshape`), as a part of the planned direction: times the
+        planned gains it plays ``initial_shape`` x alpha x Z e_s (alpha the first step's gain per
+        band, so the shape error is corrected at the level the rig is driven with). Its in-band
+        lines are kept for the nonlinearity index of the first pair (``memory.shape_lines``)."""
+        assert state.response is not None and isinstance(self.rule, GainRule) and self.rule.band_index is not None
+        level = ctx.config.initial_level
+        measured = self.rule.measure(ctx.target_ext, state.response, np.array([level]))     # alpha_b, as measured
+        lines = shape_error_lines(ctx.target_ext, state.response, level, measured, self.rule.band_index)
+        shape = record_from_lines(lines, ctx.num_samples)
+        MEMO.put(shape, lines)                                    # Z takes its spectrum by a look-up
+        ds = self._direction(ctx, state, shape)
+        del shape
+        forwards = positive(gains) & (np.abs(gains) > 1e-6 * np.maximum(np.abs(alpha), 1e-300))
+        ratio = np.where(forwards, self.opt.initial_shape * alpha / np.where(forwards, gains, 1.0), 0.0)
+        state.memory.shape_lines = lines.astype(np.complex64)
+        return self.rule.apply(ds, ratio)
 
     def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
                 scale: float) -> PlayoutRequest:
@@ -253,6 +278,7 @@ class QnilcStrategy:
         mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
                                             coherence) if keep else None)
         self.scaling.after_step(ctx, state, dy, error_lines, band_channel_sums)
+        mem.shape_lines = None                                  # the first pair's only
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         mem.pending, mem.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)

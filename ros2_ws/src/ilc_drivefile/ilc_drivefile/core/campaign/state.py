@@ -64,6 +64,7 @@ class StrategyMemory:
     channel_ratio: Optional[np.ndarray] = None  # the last pair's hindsight ratio per response channel (.windowgain)
     band_channel_ratio: Optional[np.ndarray] = None  # the same per gain band x response channel
     band_channel_gain: Optional[np.ndarray] = None   # the next step's error scale per band x channel (None: none)
+    shape_lines: Optional[np.ndarray] = None    # the planned first step's shape error, in-band lines x channels
 
 
 @dataclass

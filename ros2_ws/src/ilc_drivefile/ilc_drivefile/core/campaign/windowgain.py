@@ -32,6 +32,8 @@ Axis convention: records are samples x channels; window sums are windows x chann
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from ..stepgains import band_sums
@@ -40,13 +42,17 @@ from .contact import window_sums as contact_window_sums
 __all__ = ["nonlinearity_index", "window_sums", "window_gains", "channel_gains", "band_sums"]
 
 
-def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_index: np.ndarray) -> np.ndarray:
+def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_index: np.ndarray,
+                       shape_lines: Optional[np.ndarray] = None) -> np.ndarray:
     """Per channel, the share of the first step's response that is not linear in the initial playout's.
 
     Both playouts drive along the same direction (u0 = level Z r, u1 = u0 + G_b Z r with one
     complex gain G_b per band b), so on a linear rig Y1 = c_b Y0 on every line of band b. The
     index is sqrt(sum_b min_c ||Y1 - c Y0||^2_b / sum_b ||Y1||^2_b) per channel (the least-squares
-    complex c per channel and band): 0 for a linear, noise-free rig.
+    complex c per channel and band): 0 for a linear, noise-free rig. With the first step's
+    shape correction (``QnilcOptions.initial_shape``: u1 also holds a share of Z e_s) the least
+    squares take E_s as a second regressor, Y1 ~ c Y0 + c' E_s per channel and band (Z e_s
+    answers about e_s, as modelled).
 
     Parameters
     ----------
@@ -56,6 +62,8 @@ def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_
     band_index : ndarray
         The band of each of those lines (-1: none), as the band gains use
         (:func:`~ilc_drivefile.core.stepgains.band_lines`); longer than the spectra is allowed.
+    shape_lines : ndarray, optional
+        E_s on the same lines (lines x channels), when the first step held a shape correction.
 
     Returns
     -------
@@ -63,17 +71,25 @@ def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_
         Channels, in [0, 1].
     """
     lines = min(initial_lines.shape[0], first_lines.shape[0], np.asarray(band_index).shape[0])
+    if shape_lines is not None:
+        lines = min(lines, shape_lines.shape[0])
     bands = np.asarray(band_index)[:lines]
     y0, y1 = initial_lines[:lines], first_lines[:lines]
     residual = np.zeros(y1.shape[1])
     total = np.zeros(y1.shape[1])
     for b in range(int(bands.max(initial=-1)) + 1):
         sel = bands == b
+        power1 = np.einsum("lc,lc->c", y1[sel].conj(), y1[sel]).real
+        total += power1
+        if shape_lines is not None:
+            for c in range(y1.shape[1]):
+                regressors = np.stack([y0[sel, c], shape_lines[:lines][sel, c]], axis=1)
+                coef = np.linalg.lstsq(regressors, y1[sel, c], rcond=None)[0]
+                residual[c] += float(np.sum(np.abs(y1[sel, c] - regressors @ coef) ** 2))
+            continue
         cross = np.einsum("lc,lc->c", y0[sel].conj(), y1[sel])
         power0 = np.einsum("lc,lc->c", y0[sel].conj(), y0[sel]).real
-        power1 = np.einsum("lc,lc->c", y1[sel].conj(), y1[sel]).real
         residual += power1 - np.where(power0 > 0, np.abs(cross) ** 2 / np.where(power0 > 0, power0, 1.0), 0.0)
-        total += power1
     return np.where(total > 0, np.sqrt(np.maximum(residual, 0.0) / np.where(total > 0, total, 1.0)), 0.0)
 
 
