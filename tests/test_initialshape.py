@@ -8,6 +8,7 @@ from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, Campaign
                                          run_campaign)
 from ilc_drivefile.core.campaign.windowgain import nonlinearity_index
 from ilc_drivefile.core.initialshape import noise_power_per_line, shape_error_lines
+from ilc_drivefile.core.spectra import line_power
 from ilc_drivefile.core.stepgains import apply_gains, band_lines
 
 FS, N, LEVEL = 256.0, 8192, 0.1
@@ -16,6 +17,16 @@ EDGES = [0.0, 1.0, 3.0, 8.0, 16.0, 50.0]
 
 def _bands():
     return band_lines(N, FS, EDGES)
+
+
+def _shape(target, y0, gains=None, bands=None):
+    """shape_error_lines on records, its spectra and powers made as the strategy makes them."""
+    bands = _bands() if bands is None else bands
+    used = np.flatnonzero(bands >= 0)
+    lines = int(used[-1]) + 1
+    r, y = np.fft.rfft(target, axis=0)[:lines], np.fft.rfft(y0, axis=0)[:lines]
+    noise = noise_power_per_line(np.sum(np.abs(y) ** 2, axis=0), line_power(y0), y0.shape[0], lines)
+    return shape_error_lines(r, y, LEVEL, GAINS if gains is None else gains, bands, noise, line_power(target))
 
 
 def _in_band(rng, m=3, scale=(800.0, 900.0, 1500.0)):
@@ -34,7 +45,7 @@ def _answer(target, gains=GAINS):
 
 def test_a_rig_wrong_by_a_gain_per_band_has_no_shape_error():
     r = _in_band(np.random.default_rng(0))
-    e = shape_error_lines(r, LEVEL * _answer(r), LEVEL, GAINS, _bands())
+    e = _shape(r, LEVEL * _answer(r))
     assert e.shape == (int(np.flatnonzero(_bands() >= 0)[-1]) + 1, 3)
     assert np.max(np.abs(e)) < 1e-9 * np.max(np.abs(np.fft.rfft(r, axis=0)))
 
@@ -43,7 +54,7 @@ def test_the_shape_error_is_what_no_band_gain_explains():
     rng = np.random.default_rng(1)
     r = _in_band(rng)
     delta = 0.2 * _in_band(rng)                           # the model's error line by line, noise-free
-    e = shape_error_lines(r, LEVEL * (_answer(r) + delta), LEVEL, GAINS, _bands())
+    e = _shape(r, LEVEL * (_answer(r) + delta))
     want = -np.fft.rfft(delta, axis=0)[:e.shape[0]]
     np.testing.assert_allclose(e, want, atol=1e-6 * np.max(np.abs(want)))
 
@@ -55,13 +66,18 @@ def test_noise_is_not_corrected():
     r = _in_band(rng)
     y0 = LEVEL * _answer(r)
     noise = 0.3 * np.std(y0, axis=0) * rng.standard_normal((N, 3))
-    e = shape_error_lines(r, y0 + noise, LEVEL, GAINS, _bands())
+    e = _shape(r, y0 + noise)
     inband_noise = np.fft.rfft(noise / LEVEL, axis=0)[:e.shape[0]] * (_bands()[:e.shape[0], None] >= 0)
     assert np.linalg.norm(e) < 0.2 * np.linalg.norm(inband_noise)
+    # the floor by Parseval is the mean power of the lines above the band
+    y = np.fft.rfft(y0 + noise, axis=0)
+    lines = e.shape[0]
+    floor = noise_power_per_line(np.sum(np.abs(y[:lines]) ** 2, axis=0), line_power(y0 + noise), N, lines)
+    np.testing.assert_allclose(floor, np.mean(np.abs(y[lines:]) ** 2, axis=0), rtol=1e-9)
     # without lines above the band no floor can be read: nothing is corrected
     to_nyquist = band_lines(N, FS, [0.0, 1.0, 3.0, 8.0, 16.0, FS / 2])
-    assert noise_power_per_line(np.fft.rfft(y0, axis=0), to_nyquist) is None
-    assert np.all(shape_error_lines(r, y0 + noise, LEVEL, GAINS[:5], to_nyquist) == 0)
+    assert noise_power_per_line(np.zeros(3), np.ones(3), N, N // 2 + 1) is None
+    assert np.all(_shape(r, y0 + noise, bands=to_nyquist) == 0)
 
 
 def test_a_signal_well_above_the_noise_floor_is_kept():
@@ -70,7 +86,7 @@ def test_a_signal_well_above_the_noise_floor_is_kept():
     delta = 0.2 * _in_band(rng)
     y0 = LEVEL * (_answer(r) + delta)
     noise = 1e-3 * np.std(y0, axis=0) * rng.standard_normal((N, 3))
-    e = shape_error_lines(r, y0 + noise, LEVEL, GAINS, _bands())
+    e = _shape(r, y0 + noise)
     want = -np.fft.rfft(delta, axis=0)[:e.shape[0]]
     assert np.linalg.norm(e - want) < 0.02 * np.linalg.norm(want)
 
@@ -79,13 +95,12 @@ def test_the_shape_error_is_at_most_the_target_rms():
     rng = np.random.default_rng(4)
     r = _in_band(rng)
     wild = 30.0 * _in_band(rng)                          # a 10 % answer nothing like the full-level one
-    e = shape_error_lines(r, LEVEL * wild, LEVEL, GAINS, _bands())
-    r_lines = np.fft.rfft(r, axis=0)
-    assert np.all(np.sum(np.abs(e) ** 2, axis=0) <= np.sum(np.abs(r_lines) ** 2, axis=0) * (1 + 1e-9))
+    e = _shape(r, LEVEL * wild)
+    np.testing.assert_allclose(np.sum(np.abs(e) ** 2, axis=0), line_power(r), rtol=1e-9)   # at the bound
     # a band with no descent (alpha_b = 0) has no shape correction
     dead = GAINS.copy()
     dead[2] = 0.0
-    e = shape_error_lines(r, LEVEL * _answer(r), LEVEL, dead, _bands())
+    e = _shape(r, LEVEL * _answer(r), gains=dead)
     assert np.all(e[_bands()[:e.shape[0]] == 2] == 0)
 
 

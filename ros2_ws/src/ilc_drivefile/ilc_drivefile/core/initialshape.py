@@ -28,46 +28,38 @@ from typing import Optional
 
 import numpy as np
 
-from .spectra import GROUP
-
 __all__ = ["noise_power_per_line", "shape_error_lines"]
 
-#: the top part of the lines above the control band left out of the noise floor (anti-alias
-#: filter roll-off next to Nyquist)
-NYQUIST_MARGIN = 0.1
 
-
-def noise_power_per_line(spectrum: np.ndarray, band_index: np.ndarray,
-                         margin: float = NYQUIST_MARGIN) -> Optional[np.ndarray]:
-    """Per channel, the mean power |Y(f)|^2 of a response's lines above the control band.
+def noise_power_per_line(inband_power: np.ndarray, total_power: np.ndarray, num_samples: int,
+                         lines: int) -> Optional[np.ndarray]:
+    """Per channel, the mean power |Y(f)|^2 of a response's FFT lines above the control band.
 
     Parameters
     ----------
-    spectrum : ndarray
-        ``rfft`` lines x channels of the whole record (every line).
-    band_index : ndarray
-        Band of every line (-1: none, :func:`~ilc_drivefile.core.stepgains.band_lines`).
-    margin : float
-        Share of the lines above the band left out next to Nyquist.
+    inband_power : ndarray
+        Per channel, sum of |Y(f)|^2 over the first ``lines`` lines (the bands').
+    total_power : ndarray
+        Per channel, the same over every line (:func:`~ilc_drivefile.core.spectra.line_power`).
+    num_samples : int
+        Samples of the record.
+    lines : int
+        Lines up to the last band's.
 
     Returns
     -------
     ndarray or None
         Channels; None when no line lies above the band.
     """
-    bands = np.asarray(band_index)[:spectrum.shape[0]]
-    used = np.flatnonzero(bands >= 0)
-    if used.size == 0:
+    above = num_samples // 2 + 1 - int(lines)
+    if above <= 0:
         return None
-    above = np.arange(int(used[-1]) + 1, spectrum.shape[0])
-    above = above[:int(above.size * (1.0 - margin))]
-    if above.size == 0:
-        return None
-    return np.mean(np.abs(spectrum[above]) ** 2, axis=0)
+    return np.maximum(np.asarray(total_power, dtype=np.float64) - inband_power, 0.0) / above
 
 
-def shape_error_lines(target: np.ndarray, initial_response: np.ndarray, level: float,
-                      band_gains: np.ndarray, band_index: np.ndarray) -> np.ndarray:
+def shape_error_lines(target_lines: np.ndarray, initial_lines: np.ndarray, level: float,
+                      band_gains: np.ndarray, band_index: np.ndarray, noise_power: Optional[np.ndarray],
+                      target_power: np.ndarray) -> np.ndarray:
     """The initial playout's shape error e_s = r / alpha_b - y0 / lambda on the bands' lines.
 
     Noise-weighted per band and channel and bounded to each channel's target RMS (module
@@ -75,56 +67,52 @@ def shape_error_lines(target: np.ndarray, initial_response: np.ndarray, level: f
 
     Parameters
     ----------
-    target : ndarray
-        r on the played record (samples x channels).
-    initial_response : ndarray
-        y0, the answer to u0 = ``level`` Z r (samples x channels).
+    target_lines, initial_lines : ndarray
+        R and Y0, the spectra (``rfft`` lines x channels) of the target on the played record
+        and of the initial playout's response (the answer to u0 = ``level`` Z r), on at least
+        the bands' lines.
     level : float
         lambda, the initial playout's level (0 < level <= 1).
     band_gains : ndarray
-        alpha_b, the complex gain per band the initial pair measured (eq 26 on the pair);
-        a band with alpha_b = 0 (no descent) gets no shape correction.
+        alpha_b, the complex gain per band the initial pair measured (eq 26 on the pair); a
+        band with alpha_b = 0 (no descent) gets no shape correction.
     band_index : ndarray
-        Band of every FFT line (-1: none), as the band gains use.
+        Band of every FFT line (-1: none), as the band gains use; longer than the spectra is allowed.
+    noise_power : ndarray or None
+        Per channel, Y0's mean power per line above the band (:func:`noise_power_per_line`);
+        None: no floor can be read, nothing is corrected.
+    target_power : ndarray
+        Per channel, R's power over every line (the bound).
 
     Returns
     -------
     ndarray
-        complex, lines x channels, on the record's first L lines (L: the last band's last
-        line + 1); zero on lines of no band.
+        complex, lines x channels on the first L lines (L: the last band's last line + 1);
+        zero on lines of no band. The mean line is real, as a record's is.
     """
-    n, m = target.shape
     bands = np.asarray(band_index)
     used = np.flatnonzero(bands >= 0)
     lines = int(used[-1]) + 1 if used.size else 0
-    out = np.zeros((lines, m), dtype=np.complex128)
-    if lines == 0:
-        return out
-    gains = np.asarray(band_gains, dtype=np.complex128)
-    inverse = np.where(np.abs(gains) > 0, 1.0 / np.where(gains == 0, 1.0, gains), 0.0)
+    m = target_lines.shape[1]
+    if lines == 0 or noise_power is None:
+        return np.zeros((lines, m), dtype=np.complex128)
     sel = bands[:lines]
+    gains = np.asarray(band_gains, dtype=np.complex128)
+    inverse = np.where(gains != 0, 1.0 / np.where(gains == 0, 1.0, gains), 0.0)
     per_line = np.where(sel >= 0, inverse[np.clip(sel, 0, None)], 0.0)
+    e = target_lines[:lines] * per_line[:, None] - initial_lines[:lines] / level
+    e[per_line == 0] = 0.0                                   # no band, or a band with no descent
+    e[0] = e[0].real
     nb = int(sel.max()) + 1
-    counts = np.bincount(sel[sel >= 0], minlength=nb)
-    for c in range(0, m, GROUP):
-        cols = slice(c, min(c + GROUP, m))
-        r = np.fft.rfft(target[:, cols], axis=0)
-        y = np.fft.rfft(initial_response[:, cols], axis=0) / level
-        noise = noise_power_per_line(y, bands)
-        e = r[:lines] * per_line[:, None] - y[:lines]
-        e[(sel < 0) | (per_line == 0)] = 0.0                 # no band, or a band with no descent
-        power = np.zeros((nb, e.shape[1]))
-        for j in range(e.shape[1]):
-            power[:, j] = np.bincount(sel[sel >= 0], weights=np.abs(e[sel >= 0, j]) ** 2, minlength=nb)
-        if noise is None:
-            weight = np.zeros_like(power)
-        else:
-            floor = counts[:, None] * noise[None, :]
-            weight = np.clip(1.0 - floor / np.where(power > 0, power, np.inf), 0.0, 1.0)
-        e[sel >= 0] *= weight[sel[sel >= 0]]
-        # bounded to the target's RMS per channel (Parseval on the same lines)
-        target_power = np.sum(np.abs(r) ** 2, axis=0)
-        shape_power = np.sum(np.abs(e) ** 2, axis=0)
-        e *= np.minimum(1.0, np.sqrt(target_power / np.where(shape_power > 0, shape_power, np.inf)))[None, :]
-        out[:, cols] = e
-    return out
+    inside = sel >= 0
+    idx = sel[inside]
+    counts = np.bincount(idx, minlength=nb)
+    floor = counts[:, None] * (np.asarray(noise_power, dtype=np.float64) / level ** 2)[None, :]
+    for c in range(m):
+        power = np.bincount(idx, weights=np.abs(e[inside, c]) ** 2, minlength=nb)
+        weight = np.clip(1.0 - floor[:, c] / np.where(power > 0, power, np.inf), 0.0, 1.0)
+        e[inside, c] *= weight[idx]
+    shape_power = np.sum(np.abs(e) ** 2, axis=0)
+    e *= np.minimum(1.0, np.sqrt(np.asarray(target_power, dtype=np.float64)
+                                 / np.where(shape_power > 0, shape_power, np.inf)))[None, :]
+    return e

@@ -132,6 +132,17 @@ def inband_spectrum(x: np.ndarray, lines: int, dtype: type = np.complex128, *,
     return spec[:lines].astype(dtype)
 
 
+def line_power(x: np.ndarray) -> np.ndarray:
+    """Per channel, sum over every FFT line of |rfft(x)|^2, from the samples (Parseval).
+
+    One-sided: (n sum x^2 + |X_0|^2 + |X_n/2|^2) / 2 (the Nyquist line only for even n);
+    one pass over ``x`` (samples x channels), no transform.
+    """
+    n = x.shape[0]
+    nyq = (x[0::2].sum(axis=0) - x[1::2].sum(axis=0)) ** 2 if n % 2 == 0 else 0.0
+    return 0.5 * (n * np.einsum("ij,ij->j", x, x) + x.sum(axis=0) ** 2 + nyq)
+
+
 def record_from_lines(spectrum: np.ndarray, num_samples: int) -> np.ndarray:
     """``numpy.fft.irfft`` of a spectrum given on its first lines (zero above): lines -> samples, per channel."""
     total = num_samples // 2 + 1

@@ -14,7 +14,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .ilc import TrackingError, optimal_gain
-from .spectra import GROUP, MEMO, filter_by_lines, inband_spectrum
+from .spectra import GROUP, MEMO, filter_by_lines, inband_spectrum, line_power
 
 GAIN_MODES = ("global", "band", "channel")
 
@@ -117,9 +117,7 @@ def _line_sums(increment: np.ndarray, error: np.ndarray, weights: np.ndarray, li
         num += (d.conj() * ee) @ w2[g]
         den += (d.real ** 2 + d.imag ** 2) @ w2[g]
         eng += (ee.real ** 2 + ee.imag ** 2) @ w2[g]
-    nyq = (increment[0::2].sum(axis=0) - increment[1::2].sum(axis=0)) ** 2 if n % 2 == 0 else 0.0
-    per_channel = 0.5 * (n * np.einsum("ij,ij->j", increment, increment) + increment.sum(axis=0) ** 2 + nyq)
-    return num, den, eng, float(per_channel @ w2)
+    return num, den, eng, float(line_power(increment) @ w2)
 
 
 def band_sums(error_lines: np.ndarray, change_lines: np.ndarray,

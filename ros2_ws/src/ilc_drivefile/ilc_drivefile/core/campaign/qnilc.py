@@ -35,9 +35,9 @@ from typing import Optional
 
 import numpy as np
 
-from ..ilc import RecordDifference, search_direction
-from ..initialshape import shape_error_lines
-from ..spectra import MEMO, record_from_lines
+from ..ilc import RecordDifference, line_matvec, search_direction
+from ..initialshape import noise_power_per_line, shape_error_lines
+from ..spectra import MEMO, inband_spectrum, line_power, record_from_lines
 from ..stepgains import apply_gains, band_lines, gains_from_pair, trusted_gains
 from .config import Estimating, GainMode, QnilcOptions, StepMode
 from .context import CampaignContext
@@ -162,7 +162,7 @@ class QnilcStrategy:
                                   max_ratio=self.opt.initial_overshoot)
         gains = clip_gains(alpha - level, self.opt.max_gain)
         if self.opt.initial_shape > 0 and self.rule.band_index is not None and self.rule.complex_gain:
-            d0 = d0 + self._shape_step(ctx, state, alpha, gains)
+            d0 += self._shape_step(ctx, state, alpha, gains)
         self._broyden(state, state.drive, state.response)
         mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, gains, alpha
 
@@ -171,20 +171,33 @@ class QnilcStrategy:
         """``initial_shape``: the first step's share of Z e_s, the initial playout's shape error
         (:mod:`~ilc_drivefile.core.initialshape`), as a part of the planned direction: times the
         planned gains it plays ``initial_shape`` x alpha x Z e_s (alpha the first step's gain per
-        band, so the shape error is corrected at the level the rig is driven with). Its in-band
-        lines are kept for the nonlinearity index of the first pair (``memory.shape_lines``)."""
-        assert state.response is not None and isinstance(self.rule, GainRule) and self.rule.band_index is not None
-        level = ctx.config.initial_level
+        band, so the shape error is corrected at the level the rig is driven with), tapered as
+        every direction. Made on the in-band lines: the target's are held, the initial
+        response's were just taken by the gain measurement, the floor above the band comes from
+        the samples by Parseval; one record is transformed back. Its lines are kept for the
+        nonlinearity index of the first pair (``memory.shape_lines``)."""
+        assert state.response is not None and state.impedance is not None
+        assert isinstance(self.rule, GainRule) and self.rule.band_index is not None
+        level, n = ctx.config.initial_level, ctx.num_samples
+        lines = self.scaling.band_lines()
         measured = self.rule.measure(ctx.target_ext, state.response, np.array([level]))     # alpha_b, as measured
-        lines = shape_error_lines(ctx.target_ext, state.response, level, measured, self.rule.band_index)
-        shape = record_from_lines(lines, ctx.num_samples)
-        MEMO.put(shape, lines)                                    # Z takes its spectrum by a look-up
-        ds = self._direction(ctx, state, shape)
-        del shape
+        y0 = inband_spectrum(state.response, lines, memo=MEMO)                             # the measurement's
+        r = ctx.target_lines(lines)
+        noise = noise_power_per_line(np.sum(np.abs(y0) ** 2, axis=0), line_power(state.response), n, lines)
+        e_s = shape_error_lines(r, y0, level, measured, self.rule.band_index, noise,
+                                line_power(ctx.target_ext))
+        del y0, r
         forwards = positive(gains) & (np.abs(gains) > 1e-6 * np.maximum(np.abs(alpha), 1e-300))
         ratio = np.where(forwards, self.opt.initial_shape * alpha / np.where(forwards, gains, 1.0), 0.0)
-        state.memory.shape_lines = lines.astype(np.complex64)
-        return self.rule.apply(ds, ratio)
+        z = state.impedance.lines
+        k = min(z.shape[0], e_s.shape[0])                   # Z is zero above the control band
+        band = self.rule.band_index[:k]
+        d_s = line_matvec(z[:k], e_s[:k].astype(z.dtype))   # Z E_s (eqs 13-14)
+        d_s *= np.where(band >= 0, ratio[np.clip(band, 0, None)], 0.0)[:, None].astype(d_s.dtype)
+        state.memory.shape_lines = e_s.astype(np.complex64)
+        step = record_from_lines(d_s, n)
+        step *= ctx.taper[:, None]
+        return step
 
     def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
                 scale: float) -> PlayoutRequest:
