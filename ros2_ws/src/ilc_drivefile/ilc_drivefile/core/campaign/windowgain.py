@@ -81,15 +81,23 @@ def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_
         sel = bands == b
         power1 = np.einsum("lc,lc->c", y1[sel].conj(), y1[sel]).real
         total += power1
-        if shape_lines is not None:
-            for c in range(y1.shape[1]):
-                regressors = np.stack([y0[sel, c], shape_lines[:lines][sel, c]], axis=1)
-                coef = np.linalg.lstsq(regressors, y1[sel, c], rcond=None)[0]
-                residual[c] += float(np.sum(np.abs(y1[sel, c] - regressors @ coef) ** 2))
-            continue
         cross = np.einsum("lc,lc->c", y0[sel].conj(), y1[sel])
         power0 = np.einsum("lc,lc->c", y0[sel].conj(), y0[sel]).real
-        residual += power1 - np.where(power0 > 0, np.abs(cross) ** 2 / np.where(power0 > 0, power0, 1.0), 0.0)
+        explained = np.where(power0 > 0, np.abs(cross) ** 2 / np.where(power0 > 0, power0, 1.0), 0.0)
+        if shape_lines is not None:               # two regressors: the normal equations' 2 x 2 Gram matrix
+            es = shape_lines[:lines][sel]
+            g01 = np.einsum("lc,lc->c", y0[sel].conj(), es)
+            g11 = np.einsum("lc,lc->c", es.conj(), es).real
+            h1 = np.einsum("lc,lc->c", es.conj(), y1[sel])
+            det = power0 * g11 - np.abs(g01) ** 2
+            ok = det > 1e-12 * np.maximum(power0 * g11, 1e-300)
+            safe = np.where(ok, det, 1.0)
+            # h^H G^-1 h with G = [[p0, g01], [conj g01, g11]], h = [cross, h1]
+            both = (g11 * np.abs(cross) ** 2 + power0 * np.abs(h1) ** 2
+                    - 2.0 * np.real(np.conj(cross) * g01 * h1)) / safe
+            alone = np.where(g11 > 0, np.abs(h1) ** 2 / np.where(g11 > 0, g11, 1.0), 0.0)
+            explained = np.where(ok, both, np.maximum(explained, alone))
+        residual += power1 - explained
     return np.where(total > 0, np.sqrt(np.maximum(residual, 0.0) / np.where(total > 0, total, 1.0)), 0.0)
 
 
