@@ -5,8 +5,10 @@ One step from the accepted iteration (u_k, y_k):
 1. direction d = Z_k e_k (eqs 13-14), tapered at the record ends;
 2. gains: from an estimating playout u_k + lambda d (eqs 22-26), or without one — the
    initial 10 % playout as first estimate (``initial_estimate``; shrunk towards the model's
-   gain 1 by ``initial_trust``, at most ``initial_overshoot`` times the pair's) and afterwards
-   the gain the last step measured in hindsight (``estimating`` adaptive/hindsight);
+   gain 1 by ``initial_trust``, at most ``initial_overshoot`` times the pair's; with
+   ``initial_shape`` the first step also corrects a share of the initial playout's shape error,
+   :mod:`~ilc_drivefile.core.initialshape`) and afterwards the gain the last step measured in
+   hindsight (``estimating`` adaptive/hindsight);
 3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
    the total error is rejected (counted ``rejected``), Z learns from it (with ``broyden``), and it is replayed
    with the gain the rejected playout itself measured (at most three plays); with
