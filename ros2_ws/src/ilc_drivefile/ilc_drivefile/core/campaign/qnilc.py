@@ -92,12 +92,26 @@ class GainRule:
         response change with the error (``gains_from_pair(..., return_coherence=True)``); None
         for real gains. ``error_lines``, ``band_channel_sums``: see
         :func:`~ilc_drivefile.core.stepgains.gains_from_pair` (the second filled only with band gains)."""
+        g, rho = self._measured(error, increment, played, error_lines, band_channel_sums)
+        return clip_gains(trusted_gains(g, trust, max_ratio), self.max_gain), rho
+
+    def measure_trusted(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float,
+                        max_ratio: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """From one measurement of the pair: :meth:`measure` with ``trust`` and as measured (trust 1)."""
+        g = self._measured(error, increment, played)[0]
+        return (clip_gains(trusted_gains(g, trust, max_ratio), self.max_gain),
+                clip_gains(trusted_gains(g, 1.0), self.max_gain))
+
+    def _measured(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
+                  error_lines: Optional[list] = None,
+                  band_channel_sums: Optional[list] = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The gains of eq 26 on the pair as measured (unclipped, no NaN) and the coherence."""
         out = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
                               complex_gain=self.complex_gain, return_coherence=self.complex_gain,
                               error_lines=error_lines if self.complex_gain else None,
                               band_channel_sums=band_channel_sums if self.mode is GainMode.BAND else None)
         g, rho = out if self.complex_gain else (out, None)
-        return clip_gains(trusted_gains(np.nan_to_num(g, nan=0.0), trust, max_ratio), self.max_gain), rho
+        return np.nan_to_num(g, nan=0.0), rho
 
     def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """The drive step alpha d."""
@@ -160,16 +174,25 @@ class QnilcStrategy:
             return
         level = ctx.config.initial_level
         d0 = self._direction(ctx, state, ctx.target_ext)
-        alpha = self.rule.measure(ctx.target_ext, state.response, np.array([level]), trust=self.opt.initial_trust,
-                                  max_ratio=self.opt.initial_overshoot)
+        target, played = ctx.target_ext, np.array([level])
+        shape = (self.opt.initial_shape > 0 and isinstance(self.rule, GainRule) and self.rule.band_index is not None
+                 and self.rule.complex_gain)
+        if shape:
+            assert isinstance(self.rule, GainRule)
+            alpha, measured = self.rule.measure_trusted(target, state.response, played, self.opt.initial_trust,
+                                                        self.opt.initial_overshoot)
+        else:
+            alpha = self.rule.measure(target, state.response, played, trust=self.opt.initial_trust,
+                                      max_ratio=self.opt.initial_overshoot)
         gains = clip_gains(alpha - level, self.opt.max_gain)
-        if self.opt.initial_shape > 0 and self.rule.band_index is not None and self.rule.complex_gain:
-            d0 += self._shape_step(ctx, state, alpha, gains)
+        if shape:
+            d0 += self._shape_step(ctx, state, target, measured, alpha, gains)
+        del target
         self._broyden(state, state.drive, state.response)
         mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, gains, alpha
 
-    def _shape_step(self, ctx: CampaignContext, state: CampaignState, alpha: np.ndarray,
-                    gains: np.ndarray) -> np.ndarray:
+    def _shape_step(self, ctx: CampaignContext, state: CampaignState, target: np.ndarray, measured: np.ndarray,
+                    alpha: np.ndarray, gains: np.ndarray) -> np.ndarray:
         """``initial_shape``: the first step's share of Z e_s, the initial playout's shape error
         (:mod:`~ilc_drivefile.core.initialshape`), as a part of the planned direction: times the
         planned gains it plays ``initial_shape`` x alpha x Z e_s (alpha the first step's gain per
@@ -177,17 +200,17 @@ class QnilcStrategy:
         every direction. Made on the in-band lines: the target's are held, the initial
         response's were just taken by the gain measurement, the floor above the band comes from
         the samples by Parseval; one record is transformed back. Its lines are kept for the
-        nonlinearity index of the first pair (``memory.shape_lines``)."""
+        nonlinearity index of the first pair (``memory.shape_lines``). ``target``: the played-length
+        target; ``measured``: alpha_b as the initial pair measured it; ``alpha``, ``gains``: the
+        first step's gains along Z r (shrunk by ``initial_trust``) and as played from u0."""
         assert state.response is not None and state.impedance is not None
         assert isinstance(self.rule, GainRule) and self.rule.band_index is not None
         level, n = ctx.config.initial_level, ctx.num_samples
         lines = self.scaling.band_lines()
-        measured = self.rule.measure(ctx.target_ext, state.response, np.array([level]))     # alpha_b, as measured
         y0 = inband_spectrum(state.response, lines, memo=MEMO)                             # the measurement's
         r = ctx.target_lines(lines)
         noise = noise_power_per_line(np.sum(np.abs(y0) ** 2, axis=0), line_power(state.response), n, lines)
-        e_s = shape_error_lines(r, y0, level, measured, self.rule.band_index, noise,
-                                line_power(ctx.target_ext))
+        e_s = shape_error_lines(r, y0, level, measured, self.rule.band_index, noise, line_power(target))
         del y0, r
         forwards = positive(gains) & (np.abs(gains) > 1e-6 * np.maximum(np.abs(alpha), 1e-300))
         ratio = np.where(forwards, self.opt.initial_shape * alpha / np.where(forwards, gains, 1.0), 0.0)
