@@ -28,6 +28,8 @@ from typing import Optional
 
 import numpy as np
 
+from .stepgains import band_sums
+
 __all__ = ["noise_power_per_line", "shape_error_lines"]
 
 
@@ -103,15 +105,13 @@ def shape_error_lines(target_lines: np.ndarray, initial_lines: np.ndarray, level
     e = target_lines[:lines] * per_line[:, None] - initial_lines[:lines] / level
     e[per_line == 0] = 0.0                                   # no band, or a band with no descent
     e[0] = e[0].real
-    nb = int(sel.max()) + 1
     inside = sel >= 0
     idx = sel[inside]
-    counts = np.bincount(idx, minlength=nb)
+    power = band_sums(e, e, sel)[2]                          # per band x channel
+    counts = np.bincount(idx, minlength=power.shape[0])
     floor = counts[:, None] * (np.asarray(noise_power, dtype=np.float64) / level ** 2)[None, :]
-    for c in range(m):
-        power = np.bincount(idx, weights=np.abs(e[inside, c]) ** 2, minlength=nb)
-        weight = np.clip(1.0 - floor[:, c] / np.where(power > 0, power, np.inf), 0.0, 1.0)
-        e[inside, c] *= weight[idx]
+    weight = np.clip(1.0 - floor / np.where(power > 0, power, np.inf), 0.0, 1.0)
+    e[inside] *= weight[idx]
     shape_power = np.sum(np.abs(e) ** 2, axis=0)
     e *= np.minimum(1.0, np.sqrt(np.asarray(target_power, dtype=np.float64)
                                  / np.where(shape_power > 0, shape_power, np.inf)))[None, :]
