@@ -70,3 +70,21 @@ def test_the_interfaces_package_declares_its_generators():
     deps = declared(SRC / "rig_msgs" / "package.xml")
     assert {"ament_cmake", "rosidl_default_generators"} <= deps["buildtool_depend"]
     assert "rosidl_default_runtime" in deps["exec_depend"]
+
+
+def test_license_file_is_the_apache_2_0_text_every_package_declares():
+    """LICENSE holds the Apache License 2.0 (its title, its 9 sections, the end of its terms) and every
+    package.xml and setup.py names Apache-2.0."""
+    text = (REPO / "LICENSE").read_text(encoding="utf-8")
+    assert "Apache License" in text and "Version 2.0, January 2004" in text
+    for n, section in enumerate(("Definitions", "Grant of Copyright License", "Grant of Patent License",
+                                 "Redistribution", "Submission of Contributions", "Trademarks",
+                                 "Disclaimer of Warranty", "Limitation of Liability",
+                                 "Accepting Warranty or Additional Liability"), start=1):
+        assert f"{n}. {section}." in text, section
+    assert "END OF TERMS AND CONDITIONS" in text
+    for xml in sorted(SRC.glob("*/package.xml")):
+        licenses = [e.text.strip() for e in ET.parse(xml).getroot().findall("license")]
+        assert licenses == ["Apache-2.0"], xml
+    for setup in sorted(SRC.glob("*/setup.py")):
+        assert 'license="Apache-2.0"' in setup.read_text(encoding="utf-8"), setup
