@@ -106,10 +106,39 @@ def test_export_any_iteration_drive(outdir, capsys, tmp_path):
     assert code == 0
     section = f32(res.iterations[2].drive[lead:lead + n])
     np.testing.assert_array_equal(read_time_history(run / "drive_k02.csv").data, section)
-    np.testing.assert_array_equal(read_time_history(run / "drive_k02.rsp").data, section)   # float32 exactly
+    np.testing.assert_array_equal(read_time_history(run / "drive_k02.drv").data, section)   # float32 exactly
     code, out, _ = _main(capsys, "export", str(run), "-k", "0", "--purpose", "identification", "-o",
                          str(tmp_path / "id.csv"))
     assert code == 0 and "identification" in out
+
+
+def test_export_writes_a_drive_as_drv_with_time_type_drive_and_a_response_as_rsp(outdir, capsys, tmp_path):
+    """No -o: a drive goes to drive_kNN_played.drv (TIME_TYPE DRIVE), a response to
+    response_kNN_played.rsp (TIME_TYPE RESPONSE); -o names the file, not its TIME_TYPE."""
+    from ilc_drivefile.core import rpc3
+    from ilc_drivefile.core.files import read_time_history
+    res, rig = outdir["result"], outdir["rig"]
+    run = tmp_path / "run"
+    shutil.copytree(outdir["run"], run)
+    code, out, _ = _main(capsys, "export", str(run), "-k", "1")
+    assert code == 0 and "TIME_TYPE DRIVE" in out, out
+    assert not (run / "drive_k01_played.rsp").exists()
+    assert rpc3.parse_header((run / "drive_k01_played.drv").read_bytes())["TIME_TYPE"] == "DRIVE"
+    np.testing.assert_array_equal(read_time_history(run / "drive_k01_played.drv").data, f32(res.iterations[1].drive))
+    code, out, _ = _main(capsys, "export", str(run), "-k", "1", "--response")
+    assert code == 0
+    rsp = run / "response_k01_played.rsp"
+    assert rpc3.parse_header(rsp.read_bytes())["TIME_TYPE"] == "RESPONSE"
+    th = read_time_history(rsp)
+    assert th.channel_names == tuple(rig.response_channels)
+    n = outdir["target"].shape[0]
+    lead = (th.num_samples - n) // 2
+    assert th.num_samples == res.iterations[1].drive.shape[0]
+    np.testing.assert_array_equal(th.data[lead:lead + n], f32(res.iterations[1].response))   # the section kept
+    code, _, _ = _main(capsys, "export", str(run), "-k", "1", "-o", str(tmp_path / "d.rsp"))
+    assert code == 0 and rpc3.parse_header((tmp_path / "d.rsp").read_bytes())["TIME_TYPE"] == "DRIVE"
+    code, _, _ = _main(capsys, "export", str(run), "-k", "1", "--time-type", "RESPONSE", "-o", str(tmp_path / "e.drv"))
+    assert code == 0 and rpc3.parse_header((tmp_path / "e.drv").read_bytes())["TIME_TYPE"] == "RESPONSE"
 
 
 def test_recover_through_the_cli(outdir, capsys, tmp_path):

@@ -5,16 +5,18 @@
     runs list    [DIR] [--dir DIR]
     runs show    RUN [--dir DIR] [--json]
     runs export  RUN -k K [--purpose accepted|initial|iteration|estimating|rejected|identification]
-                 [--section] [-o FILE.rsp|FILE.csv] [--dir DIR]
+                 [--response] [--section] [--time-type DRIVE|RESPONSE] [-o FILE] [--dir DIR]
     runs recover RUN [--dir DIR]
 
 RUN is a run directory name under DIR (default ``runs``; ``latest`` works), a path to a run
 directory, or a path to a ``campaign.mcap``. ``show`` and ``list`` read ``summary.json`` when the
 run finished and the MCAP record otherwise (a crashed run: every completed chunk is read).
 ``export`` reads the drive from ``/campaign/drive`` (the record as played, lead-in/out included;
-``--section`` keeps the target section only) and writes it with
-:func:`ilc_drivefile.core.files.write_time_history`; by default ``.rsp`` and ``.csv`` go into the
-run directory as ``drive_kNN_played`` (``drive_kNN`` with ``--section``). ``recover`` makes a
+``--section`` keeps the target section only; ``--response``: the response of that playout from
+``/campaign/response``) and writes it with :func:`ilc_drivefile.core.files.write_time_history`:
+a drive as RPC III ``TIME_TYPE DRIVE`` (by default ``drive_kNN_played.drv`` and ``.csv`` in the
+run directory, ``drive_kNN`` with ``--section``), a response as ``TIME_TYPE RESPONSE``
+(``response_kNN_played.rsp``), whatever suffix ``-o`` names unless ``--time-type`` says otherwise. ``recover`` makes a
 record cut short by a crash a complete MCAP again (:mod:`ilc_drivefile.record.recover`).
 
 Reads the record with :mod:`ilc_drivefile.record.reader`: no ROS environment is needed.
@@ -43,12 +45,13 @@ class RunsError(Exception):
 
 
 # -- reading the record ----------------------------------------------------------------------
-def find_drive(path: Path, iteration: int, purpose: str = "accepted"):
-    """The last /campaign/drive of an iteration and purpose: (decoded record or None, matches, status)."""
+def find_drive(path: Path, iteration: int, purpose: str = "accepted", topic: str = "/campaign/drive"):
+    """The last record of an iteration and purpose on ``topic`` (``/campaign/drive``, or
+    ``/campaign/response`` for the response of that playout): (decoded record or None, matches, status)."""
     if purpose not in WANTED:
         raise RunsError(f"--purpose: unknown purpose {purpose!r}")
     found, count, st, wanted = None, 0, Status(), None
-    for _, _, data in iter_messages(path, {"/campaign/drive"}, st):
+    for _, _, data in iter_messages(path, {topic}, st):
         if wanted is None:     # the codes from the record's own TimeHistory definition
             codes = purpose_codes(st)
             wanted = {codes[p] for p in WANTED[purpose] if p in codes}
@@ -261,6 +264,18 @@ def _section(mcap: Path, msg, data, st: Status):
     return data[lead:lead + n_target]
 
 
+#: RPC III TIME_TYPE and default suffix of what ``export`` writes
+TIME_TYPES = {"drive": ("DRIVE", ".drv"), "response": ("RESPONSE", ".rsp")}
+
+
+def export_stem(iteration: int, purpose: str, section: bool, what: str) -> str:
+    """The default file name (without suffix) of an exported drive or response."""
+    stem = f"{'drive' if what == 'drive' else 'response'}_k{max(iteration, 0):02d}"
+    if purpose not in ("accepted", "initial", "iteration"):
+        stem = f"{purpose}_{stem}" if what == "response" else f"{purpose}_k{iteration:02d}"
+    return stem + ("" if section else "_played")
+
+
 def cmd_export(args) -> int:
     from .core.files import write_time_history
     from .core.records import TimeHistory
@@ -268,22 +283,24 @@ def cmd_export(args) -> int:
     mcap = run / MCAP_NAME
     if not mcap.exists():
         raise RunsError(f"{run}: no {MCAP_NAME} to export from")
-    msg, count, st = find_drive(mcap, args.iteration, args.purpose)
+    what = "response" if args.response else "drive"
+    msg, count, st = find_drive(mcap, args.iteration, args.purpose, f"/campaign/{what}")
     if msg is None:
-        raise RunsError(f"{run}: no {args.purpose} drive of iteration {args.iteration} in {MCAP_NAME}"
+        raise RunsError(f"{run}: no {args.purpose} {what} of iteration {args.iteration} in {MCAP_NAME}"
                         + (" (the record is cut short)" if st.truncated else ""))
     data = _section(mcap, msg, msg.data, st) if args.section else msg.data
-    stem = f"drive_k{max(args.iteration, 0):02d}"
-    if args.purpose not in ("accepted", "initial", "iteration"):
-        stem = f"{args.purpose}_k{args.iteration:02d}"
-    stem += "" if args.section else "_played"
+    time_type, suffix = TIME_TYPES[what]
+    time_type = args.time_type or time_type
+    stem = export_stem(args.iteration, args.purpose, args.section, what)
     th = TimeHistory(data=data, sample_rate=msg.sample_rate, channel_names=tuple(msg.names), units=tuple(msg.units),
                      source=f"{run.name}:{msg.id}")
-    for out in ([Path(args.output)] if args.output else [run / f"{stem}.rsp", run / f"{stem}.csv"]):
-        write_time_history(out, th)
-        print(f"runs: wrote {out} ({th.num_samples} samples x {th.num_channels}, drive {msg.id})")
+    for out in ([Path(args.output)] if args.output else [run / f"{stem}{suffix}", run / f"{stem}.csv"]):
+        options = {"time_type": time_type} if out.suffix.lower() != ".csv" else {}
+        write_time_history(out, th, **options)
+        kind = f", TIME_TYPE {time_type}" if options else ""
+        print(f"runs: wrote {out} ({th.num_samples} samples x {th.num_channels}, {what} {msg.id}{kind})")
     if count > 1:
-        print(f"runs: note: {count} {args.purpose} drives of iteration {args.iteration}; exported the last")
+        print(f"runs: note: {count} {args.purpose} {what}s of iteration {args.iteration}; exported the last")
     return EXIT_OK
 
 
@@ -326,14 +343,19 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--dir", default="runs")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.set_defaults(func=cmd_show)
-    c = sub.add_parser("export", help="write an iteration's drive as .rsp/.csv from the run's MCAP")
+    c = sub.add_parser("export", help="write an iteration's drive (.drv/.csv) or response (.rsp/.csv) from the "
+                                      "run's MCAP")
     c.add_argument("run")
     c.add_argument("--dir", default="runs")
     c.add_argument("--iteration", "-k", type=int, required=True, help="iteration k (0 = initial drive)")
     c.add_argument("--purpose", default="accepted", choices=list(WANTED),
                    help="which playout of the iteration (default: the accepted drive)")
     c.add_argument("--section", action="store_true", help="target section only (drop lead-in/out)")
-    c.add_argument("--output", "-o", help="file to write (.rsp/.tim/.drv/.csv); default both into the run dir")
+    c.add_argument("--response", action="store_true", help="the response of that playout instead of its drive")
+    c.add_argument("--time-type", choices=("DRIVE", "RESPONSE"),
+                   help="RPC III TIME_TYPE (default DRIVE for a drive, RESPONSE for a response, whatever the suffix)")
+    c.add_argument("--output", "-o", help="file to write (.drv/.rsp/.tim/.csv); default .drv (a response: .rsp) "
+                                          "and .csv into the run dir")
     c.set_defaults(func=cmd_export)
     d = sub.add_parser("recover", help="make a campaign.mcap cut short by a crash a complete file")
     d.add_argument("run")
