@@ -234,10 +234,15 @@ class ScaledInitial(MisleadingInitial):
         return self.factor * y if purpose == "initial" else y
 
 
-def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust():
+def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust(monkeypatch):
     """Per band, the first step's drive is alpha_b^t Z r: the gains the initial pair measured
-    (about 1.6: the initial playout reads 62.5 %) shrunk in log space by ``initial_trust``."""
+    (about 1.6: the initial playout reads 62.5 %) shrunk in log space by ``initial_trust``.
+
+    The strategy's step as proposed, line by line: the runner's boundary that fades the drive's
+    ends to zero (core/campaign/driveends.py, tested in test_drive_ends.py) is taken out here."""
+    import ilc_drivefile.core.campaign.runner as runner
     from ilc_drivefile.core.stepgains import band_lines
+    monkeypatch.setattr(runner, "zero_ends", lambda drive, taper: drive)
     target = road_like_target(seconds=8.0)
     first, u0 = {}, None
     for trust in (1.0, 0.5, 0.0):

@@ -105,7 +105,8 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out),
                           ReportPublisher(node, list(target.channel_names)),
                           RunCheckpoint(run, s, info, extra, before_save=recording.drain),
-                          IterationDrives(run, info, rpc_options(s, info)) if s.save_iteration_drives else None,
+                          IterationDrives(run, info, rpc_options(s, info), p.runner.ctx.taper)
+                          if s.save_iteration_drives else None,
                           LimitReporter(node), report, *extra_observers)
     try:
         result = p.runner.run(observers)
@@ -134,7 +135,7 @@ def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRender
            p: Prepared, out: TextIO, err: TextIO, stop: Optional[StopRequest]) -> int:
     """Write the outputs and say how the campaign ended; the exit status."""
     try:
-        write_final(run, result, p.target, p.info, p.settings, recording.close, report)
+        write_final(run, result, p.target, p.info, p.settings, recording.close, report, taper=p.runner.ctx.taper)
     except OutputError as exc:
         try:
             recording.close(result)

@@ -15,6 +15,7 @@ from .core.atomic import OutputError
 from .core.campaign import CampaignResult, CampaignState, IterationRecord, Observer
 from .core.frf import FrfEstimate
 from .core.frf_file import FrfFile, encode_frf
+from .core.campaign.driveends import zero_ends
 from .core.campaign.state import save_state
 from .core.records import TimeHistory
 from .parameters import IterateSettings
@@ -66,17 +67,26 @@ class RunCheckpoint(Observer):
             self.run.outputs.append(CHECKPOINT)
 
 
+def written_drive(drive: np.ndarray, taper: Optional[np.ndarray]) -> np.ndarray:
+    """The drive as it goes into a file: its ends at exactly zero (:mod:`.core.campaign.driveends`;
+    unchanged for every drive the campaign played, which the runner already made so)."""
+    return drive if taper is None else zero_ends(drive, taper)
+
+
 class IterationDrives(Observer):
     """Writes every accepted iteration's drive into the run directory as it comes."""
 
-    def __init__(self, run: RunDirectory, info: RigInfo, options: dict[str, Any]) -> None:
+    def __init__(self, run: RunDirectory, info: RigInfo, options: dict[str, Any],
+                 taper: Optional[np.ndarray] = None) -> None:
         self.run = run
         self.info = info
         self.options = options
+        self.taper = taper
 
     def iteration_done(self, record: IterationRecord, converged: bool) -> None:
         if record.drive is not None:
-            self.run.write_drive(f"drive_k{record.iteration:02d}", drive_history(record.drive, self.info, "drive"),
+            self.run.write_drive(f"drive_k{record.iteration:02d}",
+                                 drive_history(written_drive(record.drive, self.taper), self.info, "drive"),
                                  **self.options)
 
 
@@ -180,12 +190,15 @@ class ReportRenderer(Observer):
 
 def write_final(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo,
                 settings: IterateSettings, close_record: Any, report: Optional[ReportRenderer] = None,
-                extra: Optional[dict[str, Any]] = None) -> None:
-    """Final drive, record, report, summary — in that order; OutputError from the first that fails."""
+                extra: Optional[dict[str, Any]] = None, taper: Optional[np.ndarray] = None) -> None:
+    """Final drive, record, report, summary — in that order; OutputError from the first that fails.
+
+    ``taper``: the campaign's (:attr:`~.core.campaign.context.CampaignContext.taper`); the final
+    drive is written with its ends at exactly zero (:func:`written_drive`)."""
     fields: dict[str, Any] = {"drive_channels": info.drive_channels, "drive_units": info.drive_units,
                               **(extra or {})}
     if result.final_drive is not None:
-        run.write_drive("drive_final", drive_history(result.final_drive, info, "drive_final"),
+        run.write_drive("drive_final", drive_history(written_drive(result.final_drive, taper), info, "drive_final"),
                         **rpc_options(settings, info))
     if run.clip_reports:
         fields["drive_clipping"] = dict(run.clip_reports)

@@ -8,6 +8,7 @@ remembered lives in one :class:`~.state.CampaignState` that observers see after 
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Callable, Optional
 
 import numpy as np
@@ -17,6 +18,7 @@ from ..frf import FrfEstimate
 from ..ilc import search_direction
 from .config import CampaignConfig, CampaignError
 from .context import CampaignContext, make_context
+from .driveends import zero_ends
 from .identify import (campaign_impedance, check_noise_within_limits, drive_channel_count, estimate_from_playout,
                        identification_noise, identification_rms)
 from .limits import LimitGuard, LimitScale
@@ -133,6 +135,7 @@ class CampaignRunner:
             full = np.zeros((n, self.num_drives))
             full[self.ctx.section] = u
             u = full * self.ctx.taper[:, None]
+        u = zero_ends(u, self.ctx.taper)
         limits = getattr(self.rig, "drive_limits", None)
         if limits is not None and len(limits) == u.shape[1]:
             over = np.flatnonzero(np.max(np.abs(u), axis=0) > np.asarray(limits, dtype=np.float64))
@@ -143,6 +146,12 @@ class CampaignRunner:
         return u
 
     # -- one playout ------------------------------------------------------------------------
+    def _as_played(self, request: PlayoutRequest) -> PlayoutRequest:
+        """The request with its drive starting and ending at exactly zero (:mod:`.driveends`): the
+        one place where a step made in the frequency domain after the taper gets its ends back."""
+        drive = zero_ends(request.drive, self.ctx.taper)
+        return request if drive is request.drive else replace(request, drive=drive)
+
     def _limit(self, request: PlayoutRequest) -> Optional[PlayoutRequest]:
         """The request kept inside the rig's limits (None: the step would have to vanish)."""
         st = self.state
@@ -235,7 +244,7 @@ class CampaignRunner:
         st, ctx = self.state, self.ctx
         assert st.impedance is not None
         if self.initial_drive is not None:
-            u0 = self.initial_drive
+            u0 = self.initial_drive      # its ends faded to zero by _check_initial_drive
         else:
             u0 = self.cfg.initial_level * search_direction(st.impedance, ctx.target_ext) * ctx.taper[:, None]
             req = self._limit(PlayoutRequest("initial", 0, u0))
@@ -251,7 +260,7 @@ class CampaignRunner:
     def _iterate_once(self) -> None:
         req: Optional[PlayoutRequest] = self.strategy.next_playout(self.ctx, self.state)
         if req is not None:
-            req = self._limit(req)
+            req = self._limit(self._as_played(req))
         if req is None:
             return                                   # no descent, or the limits leave no step
         pl = self._play(req.purpose, req.iteration, req.drive)
