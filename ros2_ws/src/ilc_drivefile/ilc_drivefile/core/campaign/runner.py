@@ -24,6 +24,7 @@ from .identify import (campaign_impedance, check_noise_within_limits, drive_chan
 from .limits import LimitGuard, LimitScale
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
+from .rigcheck import target_for_rig
 from .results import CampaignResult, Failure, IterationRecord, Observer, Observers, Playout
 from .secant import SecantStrategy
 from .signoff import SignOffError, evaluate
@@ -58,7 +59,7 @@ class CampaignRunner:
         """Check everything that can be checked before a playout (CampaignError otherwise)."""
         self.cfg = config
         self.rig = rig
-        self.ctx = make_context(target, config, rig.sample_rate)
+        self.ctx = make_context(target_for_rig(target, rig), config, rig.sample_rate)
         try:
             config.signoff.tolerances(config.tolerance_pct, self.ctx.target.shape[1])
         except SignOffError as exc:
@@ -326,8 +327,10 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
     rig : Rig
         ``sample_rate`` and ``play(drive) -> response``; optional ``drive_limits``,
         ``drive_channels``, ``name``; ``play`` may take ``purpose=`` and ``iteration=``.
-    target : ndarray
-        The target section, samples x response channels.
+    target : ndarray or TimeHistory
+        The target section, samples x response channels; checked against the rig's
+        ``response_channels`` (their number; a TimeHistory's names, matched by name) and
+        ``sample_rate`` (a TimeHistory's) before anything is played (:mod:`.rigcheck`).
     config : CampaignConfig
         Default ``CampaignConfig()`` (QNILC ``complex-band``, as ``iterate``).
     observer : Observer
@@ -352,7 +355,8 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
         Every accepted iteration, the playout counts, the final drive. A rig that fails
         (raises, NaN/Inf, wrong shape), an observer that cannot write (OutputError) or a stop
         ends the campaign with ``result.failure`` set and every completed iteration kept.
-        Configuration and target errors raise :class:`CampaignError` before anything is played.
+        Configuration and target errors (a target that does not fit the rig's channels or
+        sample rate included) raise :class:`CampaignError` before anything is played.
         A drive that would cross the rig's ``drive_limits`` (or whose response predicted
         through the FRF would cross its ``response_limits``) is scaled back before it is
         played (observer hook ``step_limited``), or the campaign stops there.
