@@ -145,8 +145,20 @@ def save_state(path: str | os.PathLike[str], state: CampaignState, config: Campa
 
 
 def load_state(path: str | os.PathLike[str]) -> tuple[CampaignState, CampaignConfig, dict[str, Any]]:
-    """Read a checkpoint: ``(state, config, extra)``; ValueError (one line) if it is not one."""
+    """Read a checkpoint: ``(state, config, extra)``; ValueError (one line) if it is not one, and
+    nothing else whatever the file holds (what it holds is checked by :mod:`.validate`)."""
     source = os.fspath(path)
+    try:
+        return _read_state(source)
+    except ValueError as exc:
+        if str(exc).startswith(source):
+            raise
+        raise ValueError(f"{source}: not a usable campaign checkpoint ({exc})") from None
+    except Exception as exc:  # a field of another type than the reader expects
+        raise ValueError(f"{source}: not a usable campaign checkpoint ({type(exc).__name__}: {exc})") from None
+
+
+def _read_state(source: str) -> tuple[CampaignState, CampaignConfig, dict[str, Any]]:
     try:
         with np.load(source, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
