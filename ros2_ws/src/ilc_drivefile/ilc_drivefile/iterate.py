@@ -26,7 +26,7 @@ from .layout import foxglove_layout
 from .node import IlcNode, ReportPublisher
 from .outputs import IterationDrives, ReportRenderer, RunCheckpoint, rpc_options, write_final
 from .parameters import ParameterError
-from .preparation import Prepared, prepare
+from .preparation import Prepared, prepare, rig_identity
 from .recording import CampaignRecording
 from .ros_rig import RigError
 from .rundir import LAYOUT, RunDirectory
@@ -69,12 +69,16 @@ def checked(node: IlcNode, err: TextIO, stop: Optional[StopRequest]) -> tuple[in
 
 
 def open_run(p: Prepared) -> RunDirectory:
-    """A new run directory with its layout, or the resumed one reopened."""
+    """A new run directory with its layout, or the resumed one reopened (its lock taken in preparation)."""
     if p.resume_dir is not None:
-        return RunDirectory.reopen(p.resume_dir)
+        return RunDirectory.reopen(p.resume_dir, p.lock)
     run = RunDirectory.create(p.settings.output_dir)
-    run.write_json(LAYOUT, foxglove_layout(list(p.target.channel_names), list(p.info.drive_channels),
-                                          p.settings.config.tolerance_pct))
+    try:
+        run.write_json(LAYOUT, foxglove_layout(list(p.target.channel_names), list(p.info.drive_channels),
+                                              p.settings.config.tolerance_pct))
+    except BaseException:
+        run.release()
+        raise
     return run
 
 
@@ -87,20 +91,39 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
     try:
         run = open_run(p)
     except OutputError as exc:
+        if p.lock is not None:
+            p.lock.release()
         error(err, exc)
         return ExitCode.OUTPUT
+    try:
+        return _run_in(node, run, p, out, extra_observers, err, stop)
+    finally:
+        run.release()
+
+
+def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_observers: tuple[Observer, ...],
+            err: TextIO, stop: Optional[StopRequest]) -> int:
+    """The campaign in its run directory (owned by this process until it returns)."""
     s, info, target = p.settings, p.info, p.target
     node.settings = s                 # a resumed campaign's own settings, for its reports
     node.get_logger().info(f"rig {info.name!r} at {info.sample_rate:g} Hz, target {target.source} "
                            f"({target.num_samples} samples x {target.num_channels}), method {s.config.method}"
                            + (f" gain {s.config.gain:g}" if s.config.method == "classical" else f" variant {s.variant}")
-                           + (f", resuming {run.path}" if p.resume_dir else f", output {run.path}"))
+                           + (f", resuming {run.path}" if p.resume_dir else f", output {run.path}")
+                           + (f", continuing {p.continued_from} on this rig (identified again)"
+                              if p.continued_from else ""))
     node.publish_target(target.data, target.sample_rate, list(target.channel_names), list(target.units))
     campaign_id = p.campaign_id or node.campaign_id
-    recording = CampaignRecording(node, run, target, info, out=out, settings=s, campaign_id=campaign_id)
+    try:
+        recording = CampaignRecording(node, run, target, info, out=out, settings=s, campaign_id=campaign_id)
+    except OutputError as exc:
+        error(err, exc)
+        return ExitCode.OUTPUT
     extra = {"parameters": s.values, "target_sha256": p.target_sha256, "campaign_id": campaign_id,
-             "rig": {"name": info.name, "drive_channels": info.drive_channels,
+             "rig": {**rig_identity(info), "drive_channels": info.drive_channels,
                      "response_channels": info.response_channels, "sample_rate": info.sample_rate}}
+    if p.continued_from:
+        extra["continued_from"] = p.continued_from
     report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate))
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out),
                           ReportPublisher(node, list(target.channel_names)),

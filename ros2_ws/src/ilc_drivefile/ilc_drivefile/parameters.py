@@ -120,6 +120,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("rig_namespace", "", "namespace of the rig to use (e.g. /rig_a); empty = the only rig on the graph"),
     Param("rig_name", "", "name of the rig to use when several share a namespace; empty = the only one"),
     Param("resume", "", "continue the campaign of this run directory (or 'latest') where it stopped"),
+    Param("continue_on_rig", False, "resume on a rig other than the campaign's (another name, model or kernel): "
+          "a new run directory, identified again, starting from the last accepted drive"),
     Param("initial_drive_file", "", "start from this drive (.drv/.rsp RPC III or .csv) instead of u0 = level * Z r"),
     Param("frf_from", "", "reuse the identification of an earlier run directory (or an frf.npz file): "
           "no identification playout"),
@@ -151,6 +153,7 @@ class IterateSettings:
     rig_namespace: str
     rig_name: str
     resume: str
+    continue_on_rig: bool
     initial_drive_file: str
     frf_from: str
     drive_format: str
@@ -236,7 +239,8 @@ def settings_from_values(values: dict[str, Any]) -> IterateSettings:
                            channel_map=v["channel_map"], variant=v["variant"], output_dir=v["output_dir"],
                            rig_timeout_s=v["rig_timeout_s"], response_timeout_s=v["response_timeout_s"],
                            save_iteration_drives=v["save_iteration_drives"], rig_namespace=v["rig_namespace"],
-                           rig_name=v["rig_name"], resume=v["resume"], initial_drive_file=v["initial_drive_file"],
+                           rig_name=v["rig_name"], resume=v["resume"],
+                           continue_on_rig=v["continue_on_rig"], initial_drive_file=v["initial_drive_file"],
                            frf_from=v["frf_from"], drive_format=v["drive_format"], values=v)
 
 

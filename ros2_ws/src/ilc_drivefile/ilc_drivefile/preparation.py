@@ -9,6 +9,7 @@ path; :func:`prepare` returns what the campaign needs.
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -17,6 +18,8 @@ import numpy as np
 from rig_contract.codes import STATE_CODES
 
 from .core.campaign import CampaignRunner, CampaignState, load_state
+from .core.campaign.validate import (CampaignFacts, CheckpointError, check_checkpoint, check_checkpoint_against,
+                                     check_same_config)
 from .core.files import check_against_rig, read_time_history
 from .core.frf import FrfEstimate
 from .core.frf_file import check_frf_against_rig, read_frf
@@ -24,10 +27,16 @@ from .core.records import InputError, TimeHistory
 from .core.targets import default_target_for
 from .parameters import PARAMETER_TABLE, IterateSettings, ParameterError, check_for_rig, settings_from_values
 from .ros_rig import RigError, RigInfo, RosRig
-from .rundir import CHECKPOINT, FRF_FILE, check_output_dir
+from .record.reader import RecordError
+from .record.recover import check_continuable
+from .rundir import CHECKPOINT, FRF_FILE, MCAP, check_output_dir
+from .runlock import LockError, RunLock, RunLocked
 
 #: parameters a resumed campaign may change (how to reach the rig), the rest come from the checkpoint
-OPERATIONAL = ("rig_timeout_s", "response_timeout_s", "rig_namespace", "rig_name", "resume", "output_dir")
+OPERATIONAL = ("rig_timeout_s", "response_timeout_s", "rig_namespace", "rig_name", "resume", "output_dir",
+               "continue_on_rig")
+#: what names a rig: a resumed campaign continues only on the rig it ran on (unless continue_on_rig)
+IDENTITY = ("name", "model", "kernel")
 
 
 @dataclass
@@ -41,6 +50,8 @@ class Prepared:
     resume_dir: Optional[Path] = None  # the run directory continued, or None for a new run
     target_sha256: str = ""
     campaign_id: str = ""              # a resumed campaign keeps its id
+    lock: Optional[RunLock] = None     # this process's lock of resume_dir
+    continued_from: str = ""           # the run a campaign on another rig continues (continue_on_rig)
 
 
 #: the longest target accepted, as float64 bytes: a campaign holds a few records of its length
@@ -111,7 +122,12 @@ def check_rig_ready(rig: RosRig) -> None:
                        + (f": {st.reason}" if st.reason else "") + "; reset it (rig/reset) before a campaign")
 
 
-def _check_same_rig(extra: dict[str, Any], info: RigInfo, where: Path) -> None:
+def rig_identity(info: RigInfo) -> dict[str, str]:
+    """What names the rig in a checkpoint: its name, model and kernel (as its status says)."""
+    return {"name": info.name, "model": info.model, "kernel": info.kernel}
+
+
+def _check_same_channels(extra: dict[str, Any], info: RigInfo, where: Path) -> None:
     rig = extra.get("rig", {})
     for key, now in (("drive_channels", info.drive_channels), ("response_channels", info.response_channels),
                      ("sample_rate", info.sample_rate)):
@@ -120,19 +136,106 @@ def _check_same_rig(extra: dict[str, Any], info: RigInfo, where: Path) -> None:
                              f"this rig has {now!r}")
 
 
+def other_rig(extra: dict[str, Any], info: RigInfo) -> str:
+    """How the rig differs from the one the checkpoint's campaign ran on ("" = the same rig): every
+    identity field both name (a status without a model or kernel, e.g. an older bridge's, is not compared)."""
+    was, now = extra.get("rig", {}), rig_identity(info)
+    diff = [f"{k} {was[k]!r}, this rig {now[k]!r}" for k in IDENTITY if was.get(k) and now[k] and was[k] != now[k]]
+    return "; ".join(diff)
+
+
+def _lock(run: Path) -> RunLock:
+    try:
+        return RunLock.acquire(run)
+    except RunLocked as exc:
+        raise ParameterError("resume", str(exc)) from None
+    except LockError as exc:
+        raise InputError(str(exc.path), "lock", exc.reason) from None
+
+
+def _check_run_files(run: Path) -> None:
+    """Nothing a resumed campaign writes in place may be a symbolic link, and its record must be
+    one that can be continued."""
+    for name in (MCAP, CHECKPOINT):
+        p = run / name
+        if p.is_symlink():
+            raise InputError(str(p), "file", f"is a symbolic link (to {os.readlink(p)}); a run directory's "
+                             "record and checkpoint must be its own files, never written through a link")
+    try:
+        check_continuable(run / MCAP)
+    except RecordError as exc:
+        raise InputError(str(run / MCAP), "record", str(exc).split(": ", 1)[-1]) from None
+
+
+def _load_checkpoint(run: Path, given: IterateSettings) -> tuple[CampaignState, dict[str, Any], IterateSettings]:
+    """The checkpoint of ``run`` checked with itself and its parameters, and the resumed settings."""
+    path = run / CHECKPOINT
+    try:
+        state, config, extra = load_state(path)
+        check_checkpoint(state, config, extra)
+        settings = resumed_settings(given, extra.get("parameters", {}))
+        check_same_config(config, settings.config)
+    except CheckpointError as exc:
+        raise InputError(str(path), f"checkpoint: {exc.field}", exc.problem) from None
+    except ValueError as exc:
+        if isinstance(exc, (InputError, ParameterError)):
+            raise
+        raise InputError(str(path), "checkpoint", str(exc).split(": ", 1)[-1]) from None
+    return state, extra, settings
+
+
+def _check_resumed(state: CampaignState, extra: dict[str, Any], settings: IterateSettings, target: TimeHistory,
+                   info: RigInfo, run: Path, digest: str) -> None:
+    """The checkpoint against the target and the rig of the campaign that continues it."""
+    _check_same_channels(extra, info, run)
+    if extra.get("target_sha256") not in (None, digest):
+        raise InputError(target.source, "target", f"differs from the target of the resumed campaign in {run}")
+    facts = CampaignFacts(target_samples=target.num_samples, response_channels=len(info.response_channels),
+                          drive_channels=len(info.drive_channels), sample_rate=info.sample_rate,
+                          lead_s=settings.config.lead_s)
+    try:
+        check_checkpoint_against(state, settings.config, facts)
+    except CheckpointError as exc:
+        raise InputError(str(run / CHECKPOINT), f"checkpoint: {exc.field}", exc.problem) from None
+
+
+@dataclass
+class _Resume:
+    """A resumed campaign's run directory, lock, checkpoint and stored metadata."""
+
+    run: Path
+    lock: RunLock
+    state: Optional[CampaignState]
+    extra: dict[str, Any]
+
+
+def _open_resume(settings: IterateSettings) -> tuple[_Resume, IterateSettings]:
+    run = resolve_run(settings.resume, settings.output_dir)
+    lock = _lock(run)
+    try:
+        _check_run_files(run)
+        state, extra, settings = _load_checkpoint(run, settings)
+    except BaseException:
+        lock.release()
+        raise
+    return _Resume(run, lock, state, extra), settings
+
+
 def prepare(rig: RosRig, settings: IterateSettings, stop: Any = None) -> Prepared:
     """Run every check; raises OutputError, InputError, ParameterError, CampaignError or RigError."""
     check_output_dir(settings.output_dir)
-    resume_dir: Optional[Path] = None
-    state: Optional[CampaignState] = None
-    extra: dict[str, Any] = {}
+    resume: Optional[_Resume] = None
     if settings.resume:
-        resume_dir = resolve_run(settings.resume, settings.output_dir)
-        try:
-            state, _, extra = load_state(resume_dir / CHECKPOINT)
-        except ValueError as exc:
-            raise InputError(str(resume_dir / CHECKPOINT), "checkpoint", str(exc).split(": ", 1)[-1]) from None
-        settings = resumed_settings(settings, extra.get("parameters", {}))
+        resume, settings = _open_resume(settings)
+    try:
+        return _prepare(rig, settings, resume, stop)
+    except BaseException:
+        if resume is not None:
+            resume.lock.release()
+        raise
+
+
+def _prepare(rig: RosRig, settings: IterateSettings, resume: Optional[_Resume], stop: Any) -> Prepared:
     target = load_target(settings) if settings.target_file else None   # a bad file fails before the rig is waited for
     info = rig.wait_for_rig(settings.rig_timeout_s)
     check_rig_ready(rig)
@@ -141,13 +244,28 @@ def prepare(rig: RosRig, settings: IterateSettings, stop: Any = None) -> Prepare
     target = check_against_rig(target, info.response_channels, info.sample_rate, settings.channel_mapping())
     check_for_rig(settings, info.sample_rate)
     digest = target_digest(target)
-    if resume_dir is not None:
-        _check_same_rig(extra, info, resume_dir)
-        if extra.get("target_sha256") not in (None, digest):
-            raise InputError(target.source, "target", f"differs from the target of the resumed campaign in {resume_dir}")
     initial = load_initial_drive(settings.initial_drive_file, info) if settings.initial_drive_file else None
-    estimate = load_estimate(settings.frf_from, info) if settings.frf_from and state is None else None
-    runner = CampaignRunner(rig, target.data, settings.config, estimate=estimate, state=state, stop=stop,
-                            initial_drive=initial)
-    return Prepared(settings=settings, target=target, info=info, runner=runner, resume_dir=resume_dir,
-                    target_sha256=digest, campaign_id=str(extra.get("campaign_id", "")))
+    continued_from = ""
+    if resume is not None:
+        assert resume.state is not None
+        _check_resumed(resume.state, resume.extra, settings, target, info, resume.run, digest)
+        differs = other_rig(resume.extra, info)
+        if differs and not settings.continue_on_rig:
+            raise InputError(str(resume.run / CHECKPOINT), "rig", f"the campaign ran on another rig ({differs}); "
+                             "continue_on_rig:=true continues it on this one (identified again)")
+        if differs:   # a new campaign on this rig, from the last accepted drive, in a new run directory
+            initial = resume.state.drive if resume.state.history else None
+            continued_from, resume = str(resume.run), _released(resume)
+    reuse = settings.frf_from and resume is None and not continued_from    # another rig is identified again
+    estimate = load_estimate(settings.frf_from, info) if reuse else None
+    runner = CampaignRunner(rig, target.data, settings.config, estimate=estimate,
+                            state=resume.state if resume is not None else None, stop=stop, initial_drive=initial)
+    return Prepared(settings=settings, target=target, info=info, runner=runner,
+                    resume_dir=resume.run if resume is not None else None, target_sha256=digest,
+                    campaign_id=str(resume.extra.get("campaign_id", "")) if resume is not None else "",
+                    lock=resume.lock if resume is not None else None, continued_from=continued_from)
+
+
+def _released(resume: _Resume) -> None:
+    """Give up a resumed run directory (its campaign continues in a new one)."""
+    resume.lock.release()

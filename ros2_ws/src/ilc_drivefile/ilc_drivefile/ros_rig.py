@@ -80,6 +80,8 @@ class RigInfo:
     response_limits: np.ndarray
     namespace: str = ""
     kernel: str = ""
+    model: str = ""           # the rig's model or type (empty: its status does not say)
+    instance: str = ""        # this run of the rig's controller (changes when it restarts; empty: not said)
 
     @classmethod
     def from_status(cls, st: RigStatus, namespace: str = "") -> "RigInfo":
@@ -88,7 +90,8 @@ class RigInfo:
                    response_units=list(st.response_units),
                    drive_limits=np.asarray(st.drive_limits, dtype=np.float64),
                    response_limits=np.asarray(st.response_limits, dtype=np.float64), namespace=namespace,
-                   kernel=str(getattr(st, "kernel", "")))
+                   kernel=str(getattr(st, "kernel", "")), model=str(getattr(st, "model", "")),
+                   instance=str(getattr(st, "instance_id", "")))
 
 
 def check_rig_info(info: RigInfo) -> None:

@@ -12,11 +12,12 @@ import errno
 import json
 import os
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Optional
 
 from .core.atomic import OutputError, atomic_write_bytes, atomic_write_text
 from .core.files import write_time_history
 from .core.records import TimeHistory
+from .runlock import LOCK_NAME, RunLock
 from .summary import plain
 
 SUMMARY = "summary.json"
@@ -24,10 +25,23 @@ LAYOUT = "foxglove_layout.json"
 MCAP = "campaign.mcap"
 CHECKPOINT = "checkpoint.npz"
 FRF_FILE = "frf.npz"
+LATEST = "latest"
+
+
+def check_latest(root: Path) -> None:
+    """OutputError unless ``root/latest`` is absent or a symbolic link (a dangling one included):
+    a file or a directory of that name is the user's, never replaced."""
+    latest = root / LATEST
+    if latest.is_symlink() or not os.path.lexists(latest):
+        return
+    what = "a directory" if latest.is_dir() else "a file"
+    raise OutputError(latest, f"is {what}, not the link to the newest run that iterate keeps there; "
+                      "move it away or choose another output_dir", errno.EEXIST)
 
 
 def check_output_dir(output_dir: str | os.PathLike[str]) -> Path:
-    """OutputError unless ``output_dir`` is (or can be made as) a writable directory; nothing is made."""
+    """OutputError unless ``output_dir`` is (or can be made as) a writable directory whose ``latest``
+    can be pointed at a new run; nothing is made."""
     root = Path(output_dir)
     probe = root
     while not probe.exists():
@@ -40,21 +54,27 @@ def check_output_dir(output_dir: str | os.PathLike[str]) -> Path:
         raise OutputError(root, f"{probe} is not a directory", errno.ENOTDIR)
     if not os.access(probe, os.W_OK | os.X_OK):
         raise OutputError(root, f"{probe} is not writable", errno.EACCES)
+    check_latest(root)
     return root
 
 
 class RunDirectory:
     """A run's directory and what has been written into it (``outputs``, in order)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, lock: Optional[RunLock] = None) -> None:
         self.path = Path(path)
+        self.lock = lock                         # this process's ownership of the directory
         self.outputs: list[str] = []
         self.clip_reports: dict[str, str] = {}   # drive file -> what its SHORT_INTEGER storage clipped
 
     @classmethod
     def create(cls, output_dir: str | os.PathLike[str]) -> "RunDirectory":
-        """Make ``output_dir/<UTC stamp>`` (unique) and point ``output_dir/latest`` at it."""
+        """Make ``output_dir/<UTC stamp>`` (unique), take its lock, point ``output_dir/latest`` at it.
+
+        On any failure nothing is left behind: no run directory, no temporary link."""
         root = check_output_dir(output_dir)
+        run: Optional[Path] = None
+        lock: Optional[RunLock] = None
         try:
             root.mkdir(parents=True, exist_ok=True)
             stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
@@ -66,34 +86,53 @@ class RunDirectory:
                 except FileExistsError:
                     i += 1
                     run = root / f"{stamp}-{i}"
+            lock = RunLock.acquire(run)
             cls._point_latest(root, run)
-        except OSError as exc:
-            raise OutputError(root, exc.strerror or str(exc), exc.errno) from None
-        return cls(run)
+        except Exception as exc:
+            _undo_create(run, lock)
+            if isinstance(exc, OutputError):
+                raise
+            if isinstance(exc, OSError):
+                raise OutputError(root, exc.strerror or str(exc), exc.errno) from None
+            raise OutputError(root, str(exc)) from None
+        return cls(run, lock)
 
     @classmethod
-    def reopen(cls, path: str | os.PathLike[str]) -> "RunDirectory":
-        """An existing run directory, to continue a campaign in it: its summary.json is removed
-        (the run is not complete any more) and the files it lists are kept as outputs."""
-        run = cls(Path(path))
+    def reopen(cls, path: str | os.PathLike[str], lock: Optional[RunLock] = None) -> "RunDirectory":
+        """An existing run directory, to continue a campaign in it (``lock``: this process's, taken
+        before the directory was read). The files its summary.json lists are kept as outputs; the
+        summary itself stays until the continued campaign writes its own over it."""
+        run = cls(Path(path), lock)
         summary = run.file(SUMMARY)
         try:
             if summary.exists():
                 listed = json.loads(summary.read_text(encoding="utf-8")).get("outputs", [])
-                run.outputs = [str(n) for n in listed if run.file(str(n)).exists()]
-                summary.unlink()
-        except (OSError, ValueError) as exc:
+                run.outputs = [str(n) for n in listed if n != SUMMARY and run.file(str(n)).exists()]
+        except (OSError, ValueError, AttributeError) as exc:
             raise OutputError(summary, f"cannot reopen the run: {getattr(exc, 'strerror', None) or exc}") from None
         return run
 
     @staticmethod
     def _point_latest(root: Path, run: Path) -> None:
-        latest = root / "latest"
+        latest = root / LATEST
+        check_latest(root)
         tmp = root / f".latest-{os.getpid()}"
         if tmp.is_symlink() or tmp.exists():
             tmp.unlink()
         tmp.symlink_to(run.name)
-        os.replace(tmp, latest)
+        try:
+            os.replace(tmp, latest)      # a directory put there since the check is not replaced (EISDIR)
+        except BaseException:
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+            raise
+
+    def release(self) -> None:
+        """Give up the run directory's lock (the process's end does it too)."""
+        if self.lock is not None:
+            self.lock.release()
 
     def file(self, name: str) -> Path:
         return self.path / name
@@ -141,3 +180,20 @@ class RunDirectory:
                 p.unlink()
             except OSError:
                 pass
+
+
+def _undo_create(run: Optional[Path], lock: Optional[RunLock]) -> None:
+    """Remove a run directory that :meth:`RunDirectory.create` made but could not finish (its lock
+    file is all it holds)."""
+    if run is None:
+        return
+    try:
+        (run / LOCK_NAME).unlink()
+    except OSError:
+        pass
+    if lock is not None:
+        lock.release()
+    try:
+        run.rmdir()
+    except OSError:
+        pass

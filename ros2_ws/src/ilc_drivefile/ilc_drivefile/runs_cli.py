@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any, Optional
@@ -96,11 +97,31 @@ def list_runs(root: Path) -> list[Path]:
 
 
 def load_summary(run: Path) -> Optional[dict[str, Any]]:
+    """The run's summary.json, unless the run has gone on since it was written (a resumed campaign
+    keeps its previous summary until it writes its own: its checkpoint is then newer)."""
     try:
         value = json.loads((run / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    return value if isinstance(value, dict) else None
+    return value if isinstance(value, dict) and not summary_superseded(run) else None
+
+
+def summary_superseded(run: Path) -> bool:
+    """Whether the run's checkpoint is newer than its summary.json (resumed since it was written)."""
+    try:
+        return (run / "checkpoint.npz").stat().st_mtime_ns > (run / "summary.json").stat().st_mtime_ns
+    except OSError:
+        return False
+
+
+def run_state(run: Path) -> str:
+    """Why a run has no summary (to believe): still running (its lock is held) or not."""
+    from .runlock import is_locked
+    if is_locked(run):
+        return "running (its lock is held)"
+    if (run / "summary.json").exists():
+        return "resumed after its summary.json was written, no new summary (crashed, or killed)"
+    return "no summary.json (crashed, or killed)"
 
 
 def _fmt(v: Any, spec: str = ".3f") -> str:
@@ -123,8 +144,9 @@ def run_overview(run: Path) -> dict[str, Any]:
         return {"run": run.name, "status": status, "method": s.get("method", "?"), "iterations": len(it),
                 "final_max_error_pct": it[-1].get("max_rms_error_pct") if it else None,
                 "playouts": (s.get("playouts") or {}).get("total"), "stop_reason": s.get("stop_reason", "")}
-    out = {"run": run.name, "status": "incomplete", "method": "?", "iterations": 0, "final_max_error_pct": None,
-           "playouts": None, "stop_reason": "no summary.json (still running or crashed)"}
+    why = run_state(run)
+    out = {"run": run.name, "status": "running" if why.startswith("running") else "incomplete", "method": "?",
+           "iterations": 0, "final_max_error_pct": None, "playouts": None, "stop_reason": why}
     try:
         events, params, st = _record_info(run)
     except RecordError as exc:
@@ -201,7 +223,7 @@ def show_run(run: Path) -> dict[str, Any]:
     else:
         info.update({"method": params.get("method"), "channel_names": params.get("channel_names"),
                      "tolerance_pct": params.get("tolerance_pct"), "converged": None, "failed": None,
-                     "stop_reason": "no summary.json (still running or crashed)"})
+                     "stop_reason": run_state(run)})
         closed = [e for e in events if e.get("event") == "campaign_closed"]
         if closed:
             info.update({k: closed[-1].get(k) for k in ("converged", "failed", "stop_reason", "playouts")})
@@ -304,21 +326,56 @@ def cmd_export(args) -> int:
     return EXIT_OK
 
 
+def record_to_recover(run: str, root: str) -> Path:
+    """The file ``runs recover RUN`` works on: RUN itself when it names a file, else the run's record."""
+    p = Path(run)
+    try:
+        if p.is_symlink():
+            raise RunsError(f"{p}: is a symbolic link (to {os.readlink(p)}); recover the file itself")
+        if p.is_file():
+            return p
+    except OSError as exc:
+        raise RunsError(f"{run}: cannot look at it: {exc.strerror or exc}") from None
+    mcap = resolve_run(run, root) / MCAP_NAME
+    if mcap.is_symlink():
+        raise RunsError(f"{mcap}: is a symbolic link (to {os.readlink(mcap)}); recover the file itself")
+    if not mcap.exists():
+        raise RunsError(f"{mcap.parent}: no {MCAP_NAME} to recover")
+    return mcap
+
+
+def lock_run_of(path: Path):
+    """The lock of the run directory holding ``path`` (None when the directory is not a run's)."""
+    from .runlock import LOCK_NAME, LockError, RunLock, RunLocked
+    d = path.parent
+    if not any((d / n).exists() for n in (LOCK_NAME, "checkpoint.npz", "summary.json")):
+        return None
+    try:
+        return RunLock.acquire(d)
+    except RunLocked as exc:
+        raise RunsError(f"{exc}; recover it once that process has ended") from None
+    except LockError as exc:
+        raise RunsError(str(exc)) from None
+
+
 def cmd_recover(args) -> int:
     from .record.recover import is_complete, recover
-    run = resolve_run(args.run, args.dir)
-    mcap = run / MCAP_NAME
-    if not mcap.exists():
-        raise RunsError(f"{run}: no {MCAP_NAME} to recover")
-    if is_complete(mcap):
-        print(f"runs: {mcap} is complete (it ends with its summary and footer); nothing to recover")
-        return EXIT_OK
-    rec = recover(mcap)
+    mcap = record_to_recover(args.run, args.dir)
+    lock = lock_run_of(mcap)
+    try:
+        if is_complete(mcap):
+            print(f"runs: {mcap} is complete (it ends with its summary and footer); nothing to recover")
+            return EXIT_OK
+        rec = recover(mcap)
+    finally:
+        if lock is not None:
+            lock.release()
     last = rec.last_playout
     print(f"runs: recovered {rec.path}: {rec.messages} messages in {rec.chunks} chunks, {rec.bytes_kept:,d} bytes "
           f"kept, {rec.bytes_dropped:,d} dropped ({rec.reason or 'torn tail'})")
-    print("runs: last complete playout: " + (f"{last.get('seq')} {last.get('purpose')} k={last.get('iteration')} "
-                                             f"{last.get('drive_id')}" if last else "none"))
+    if last is not None:
+        print(f"runs: last complete playout: {last.get('seq')} {last.get('purpose')} k={last.get('iteration')} "
+              f"{last.get('drive_id')}")
     print(f"runs: the original is kept as {rec.kept}")
     return EXIT_OK
 
@@ -357,8 +414,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--output", "-o", help="file to write (.drv/.rsp/.tim/.csv); default .drv (a response: .rsp) "
                                           "and .csv into the run dir")
     c.set_defaults(func=cmd_export)
-    d = sub.add_parser("recover", help="make a campaign.mcap cut short by a crash a complete file")
-    d.add_argument("run")
+    d = sub.add_parser("recover", help="make an MCAP record cut short by a crash a complete file")
+    d.add_argument("run", help="run name under --dir, run directory (its campaign.mcap) or an MCAP file")
     d.add_argument("--dir", default="runs")
     d.set_defaults(func=cmd_recover)
     return p

@@ -28,8 +28,8 @@ import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
-                          Statistics, SummaryOffset)
+from mcap.records import (AttachmentIndex, Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex,
+                          Schema, Statistics, SummaryOffset)
 
 MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")          # opcode, length, channel, sequence, log, publish
@@ -96,6 +96,7 @@ class SummaryState:
     channels: dict[int, Channel] = field(default_factory=dict)
     chunk_indexes: list[ChunkIndex] = field(default_factory=list)
     metadata_indexes: list[MetadataIndex] = field(default_factory=list)
+    attachment_indexes: list[AttachmentIndex] = field(default_factory=list)   # (another writer's, recovered)
     counts: dict[int, int] = field(default_factory=dict)
     start_time: int = 0
     end_time: int = 0
@@ -126,10 +127,10 @@ class McapFile:
         self._summary_at: int | None = None    # where the provisional summary starts (DataEnd)
         if append:
             self._state, self._summary_at = read_state(self.path)
-            self._fh = open(self.path, "r+b")
+            self._fh = _open_own(self.path, os.O_RDWR)
             return
         self._state = SummaryState()
-        self._fh = open(self.path, "wb")
+        self._fh = _open_own(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC)
         self._fh.write(MAGIC)
         self._fh.write(_record(Header(profile=profile, library=library)))
 
@@ -249,6 +250,13 @@ class McapFile:
         return sum(self._state.counts.values())
 
 
+def _open_own(path: str, flags: int):
+    """The file at ``path`` opened for writing without following a symbolic link (ELOOP if it is one):
+    a record never writes through a link to a file elsewhere."""
+    fd = os.open(path, flags | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    return os.fdopen(fd, "r+b")
+
+
 def read_state(path: str) -> tuple[SummaryState, int]:
     """The summary of a complete file, and where its DataEnd record starts (to continue it)."""
     from mcap.reader import SeekingReader
@@ -264,6 +272,7 @@ def read_state(path: str) -> tuple[SummaryState, int]:
     st = summary.statistics
     state = SummaryState(schemas=dict(summary.schemas), channels=dict(summary.channels),
                          chunk_indexes=list(summary.chunk_indexes), metadata_indexes=list(summary.metadata_indexes),
+                         attachment_indexes=list(summary.attachment_indexes),
                          counts=dict(st.channel_message_counts) if st else {},
                          start_time=st.message_start_time if st else 0, end_time=st.message_end_time if st else 0)
     return state, data_end
@@ -312,10 +321,12 @@ def summary_bytes(state: SummaryState, summary_start: int) -> bytes:
     group(Opcode.CHANNEL, state.channels.values())
     group(Opcode.STATISTICS, [Statistics(
         message_count=sum(state.counts.values()), schema_count=len(state.schemas),
-        channel_count=len(state.channels), attachment_count=0, metadata_count=len(state.metadata_indexes),
+        channel_count=len(state.channels), attachment_count=len(state.attachment_indexes),
+        metadata_count=len(state.metadata_indexes),
         chunk_count=len(state.chunk_indexes), message_start_time=state.start_time,
         message_end_time=state.end_time, channel_message_counts=dict(state.counts))])
     group(Opcode.CHUNK_INDEX, state.chunk_indexes)
+    group(Opcode.ATTACHMENT_INDEX, state.attachment_indexes)
     group(Opcode.METADATA_INDEX, state.metadata_indexes)
     offsets_start = summary_start + b.count
     for g in groups:

@@ -13,6 +13,7 @@ has the whole next playout to catch up.
 """
 from __future__ import annotations
 
+import errno
 import os
 import queue
 import threading
@@ -56,7 +57,9 @@ class RecordWorker:
             self.file = McapFile(path, profile=PROFILE, library=library, compression_level=compression_level,
                                  fsync=fsync, append=append)
         except OSError as exc:
-            raise OutputError(path, exc.strerror or str(exc), exc.errno) from None
+            why = "is a symbolic link; the record is written only to a file of its own" \
+                if exc.errno == errno.ELOOP else exc.strerror or str(exc)
+            raise OutputError(path, why, exc.errno) from None
         except ValueError as exc:   # append: the file is not a complete MCAP
             raise OutputError(path, f"cannot continue the record: {exc}") from None
         self.path = os.fspath(path)
