@@ -54,6 +54,31 @@ def test_iterate_against_rig_sim_in_another_process(tmp_path: Path):
     assert (tmp_path / "latest" / "drive_final.csv").is_file()
 
 
+def test_iterate_into_a_pipe_closed_after_one_line_converges_and_exits_0(tmp_path: Path):
+    """``iterate | head -1``: the console goes silent after the first line, the campaign converges,
+    exit 0, every file written (was exit 4, "failure: output: Broken pipe")."""
+    domain = next_domain_id()
+    rig = Rig(domain, "rig:=linear", "seed:=2")
+    try:
+        proc = subprocess.Popen([executable("ilc_drivefile", "iterate"), "--ros-args", "-p", f"output_dir:={tmp_path}",
+                                 "-p", "identification_s:=32.0", "-p", "gain:=1.0"], env=_env(domain),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert proc.stdout is not None and proc.stderr is not None
+        first = proc.stdout.readline()
+        proc.stdout.close()                           # what head -1 does
+        rc = proc.wait(timeout=180)
+        err = proc.stderr.read()
+    finally:
+        rig_log = rig.stop()
+    assert first.startswith("identification:"), first
+    assert rc == 0, err + rig_log
+    assert "Traceback" not in err and "Broken pipe" not in err
+    summary = json.loads((tmp_path / "latest" / "summary.json").read_text())
+    assert summary["converged"] is True and summary["failure"] is None
+    for name in ("drive_final.drv", "drive_final.csv", "campaign.mcap", "report.md"):
+        assert (tmp_path / "latest" / name).is_file(), name
+
+
 def _one_line_error(out: subprocess.CompletedProcess) -> str:
     text = out.stdout + out.stderr
     assert "Traceback" not in text, text

@@ -31,6 +31,7 @@ from .recording import CampaignRecording
 from .ros_rig import RigError
 from .rundir import LAYOUT, RunDirectory
 from .stop import StopRequest
+from .streams import console, reopen_closed_fds
 
 
 class ExitCode(IntEnum):
@@ -84,7 +85,11 @@ def open_run(p: Prepared) -> RunDirectory:
 
 def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[Observer, ...] = (),
                 err: TextIO = sys.stderr, stop: Optional[StopRequest] = None) -> int:
-    """The whole job on a node that an executor spins on another thread; returns the exit status."""
+    """The whole job on a node that an executor spins on another thread; returns the exit status.
+
+    ``out`` and ``err`` are console streams: once one cannot be written (a closed pipe), the
+    console goes silent and the campaign and its files go on (:mod:`.streams`)."""
+    out, err = console(out), console(err)
     status, p = checked(node, err, stop)
     if p is None:
         return status
@@ -202,6 +207,7 @@ def _leave(code: int) -> None:
 
 def _main(argv: Optional[list[str]] = None) -> int:
     args = sys.argv if argv is None else argv
+    reopen_closed_fds()            # no run file may take descriptor 1 or 2 (C loggers write there)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()
@@ -212,7 +218,7 @@ def _main(argv: Optional[list[str]] = None) -> int:
         try:
             node = IlcNode(stop=stop)
         except ParameterError as exc:
-            error(sys.stderr, exc)
+            error(console(sys.stderr), exc)
             return ExitCode.BAD_INPUT
         stop.on_request(node.rig.wake)
         executor = SingleThreadedExecutor()

@@ -34,6 +34,7 @@ from typing import Any, Optional
 
 from .record.reader import RecordError, Status, iter_messages, purpose_codes, record_events, time_history
 from .record.topics import MCAP_NAME
+from .streams import console
 
 EXIT_OK, EXIT_BAD, EXIT_OUTPUT = 0, 2, 4
 #: --purpose -> the TimeHistory purposes it selects ("accepted": the drive of the iteration)
@@ -384,7 +385,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (``runs: error: ...``, exit 2)."""
 
     def error(self, message: str):
-        print(f"runs: error: {message}", file=sys.stderr)
+        print(f"runs: error: {message}", file=console(sys.stderr))
         raise SystemExit(EXIT_BAD)
 
 
@@ -422,8 +423,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
+    """The ``runs`` executable. A closed stdout (``runs show latest | head -2``) only ends the
+    printing: the command finishes, exit status 0 (:mod:`.streams`)."""
+    real = sys.stdout
+    sys.stdout = console(real)       # print() goes through it
+    try:
+        return _main(argv)
+    finally:
+        sys.stdout = real
+
+
+def _main(argv: Optional[list[str]]) -> int:
     from .core.atomic import OutputError
     from .core.records import InputError
+    err = console(sys.stderr)
     try:
         args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     except SystemExit as exc:
@@ -431,13 +444,13 @@ def main(argv: Optional[list[str]] = None) -> int:
     try:
         return args.func(args)
     except (RunsError, RecordError, InputError) as exc:
-        print(f"runs: error: {exc}", file=sys.stderr)
+        print(f"runs: error: {exc}", file=err)
         return EXIT_BAD
     except OutputError as exc:
-        print(f"runs: error: {exc}", file=sys.stderr)
+        print(f"runs: error: {exc}", file=err)
         return EXIT_OUTPUT
     except OSError as exc:   # anything else the file system says: one line
-        print(f"runs: error: {getattr(exc, 'filename', None) or ''}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"runs: error: {getattr(exc, 'filename', None) or ''}: {exc.strerror or exc}", file=err)
         return EXIT_BAD
 
 
