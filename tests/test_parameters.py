@@ -39,6 +39,8 @@ BAD = [
     ({"drive_format": "int16"}, "drive_format", "one of"),
     ({"channel_map": "Fx_long"}, "channel_map", "target=rig"),
     ({"channel_map": "a=,b=c"}, "channel_map", "target=rig"),
+    ({"channel_map": "Fx_long=Fy_lat,Fx_long=Fx_long"}, "channel_map", "'Fx_long' is mapped twice"),
+    ({"channel_map": "a=Fx_long,b=Fx_long"}, "channel_map", "rig channel 'Fx_long' is given to two"),
     ({"output_dir": ""}, "output_dir", "empty"),
     ({"output_dir": "  "}, "output_dir", "empty"),
     ({"save_iteration_drives": "yes"}, "save_iteration_drives", "true or false"),
@@ -47,6 +49,11 @@ BAD = [
     ({"initial_level": 1.5}, "initial_level", "must be in"),
     ({"no_such_parameter": 1}, "no_such_parameter", "unknown"),
 ]
+
+
+def test_a_channel_map_repeating_the_same_pair_is_not_a_contradiction():
+    s = settings_from_values({"channel_map": "a=Fx_long, a=Fx_long, b=Fy_lat"})
+    assert s.channel_mapping() == {"a": "Fx_long", "b": "Fy_lat"}
 
 
 @pytest.mark.parametrize("values,name,word", BAD, ids=[f"{n}-{i}" for i, (_, n, _) in enumerate(BAD)])

@@ -205,10 +205,72 @@ def _leave(code: int) -> None:
     os._exit(code)
 
 
+SUMMARY = ("Develops a drive file on the rig found on the ROS graph: checks the parameters, the target and the "
+           "rig, identifies the rig, iterates (QNILC by default, or classical ILC) until every channel's relative "
+           "RMS error is below the tolerance or the iteration limit, and writes runs/<stamp>/ (summary.json, "
+           "drive_final.drv/.csv, campaign.mcap, report.md). --help plays nothing and contacts no rig.")
+EPILOG = ("exit status: 0 converged; 1 not converged; 2 bad input or parameter (an unknown parameter, a malformed "
+          "ROS argument or params file included); 3 the rig missing, dead, tripped or refusing; 4 an output "
+          "could not be written; 130/143 stopped by SIGINT/SIGTERM.\n"
+          "Parameters on the command line: iterate --ros-args -p method:=classical -p gain:=0.5")
+
+
+def help_text() -> str:
+    """``iterate --help``: the parameter table from the descriptors the node declares."""
+    from rig_contract.rosargs import help_text as table
+    from .parameters import help_rows
+    return table("iterate", SUMMARY, help_rows(), "ilc_drivefile", EPILOG)
+
+
+def command_line(args: list[str], err: TextIO, out: TextIO) -> tuple[Optional[int], list[str]]:
+    """The checks of the command line before rclpy: (exit status to leave with or None, params files).
+
+    ``-h``/``--help``: the table, exit 0. Any other argument of iterate's own (outside
+    ``--ros-args``), a malformed ROS argument or params file: one line, exit 2."""
+    from rig_contract.rosargs import ArgumentError, check_ros_args, split_args, wants_help
+    own, ros = split_args(args[1:])
+    if wants_help(own):
+        out.write(help_text())
+        out.flush()
+        return ExitCode.CONVERGED, []
+    if own:
+        error(err, f"unknown argument {own[0]!r}: parameters go after --ros-args (-p NAME:=VALUE); "
+                   "'iterate --help' lists them")
+        return ExitCode.BAD_INPUT, []
+    try:
+        return None, check_ros_args(ros)
+    except ArgumentError as exc:
+        error(err, exc)
+        return ExitCode.BAD_INPUT, []
+
+
+def _check_params_files(files: list[str], args: list[str], err: TextIO) -> bool:
+    """Every params file has a block for this node (else one line, False); other nodes' blocks warned."""
+    from rig_contract.rosargs import ArgumentError, node_name_of, params_file_blocks, split_args
+    ns, name = node_name_of(split_args(args[1:])[1], "ilc_drivefile")
+    try:
+        for warning in params_file_blocks(files, ns, name):
+            print(f"iterate: warning: {warning}", file=err, flush=True)
+    except ArgumentError as exc:
+        error(err, exc)
+        return False
+    return True
+
+
 def _main(argv: Optional[list[str]] = None) -> int:
-    args = sys.argv if argv is None else argv
+    from rig_contract.rosargs import init
+    args = list(sys.argv if argv is None else argv)
     reopen_closed_fds()            # no run file may take descriptor 1 or 2 (C loggers write there)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    out, err = console(sys.stdout), console(sys.stderr)
+    code, files = command_line(args, err, out)
+    if code is not None:
+        return code
+    if not _check_params_files(files, args, err):
+        return ExitCode.BAD_INPUT
+    problem = init(args, signal_handler_options=SignalHandlerOptions.NO)
+    if problem:
+        error(err, f"ROS arguments: {problem}")
+        return ExitCode.BAD_INPUT
     stop = StopRequest()
     stop.install()
     node: Optional[IlcNode] = None
@@ -218,14 +280,14 @@ def _main(argv: Optional[list[str]] = None) -> int:
         try:
             node = IlcNode(stop=stop)
         except ParameterError as exc:
-            error(console(sys.stderr), exc)
+            error(err, exc)
             return ExitCode.BAD_INPUT
         stop.on_request(node.rig.wake)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin = threading.Thread(target=executor.spin, name="iterate-spin", daemon=True)
         spin.start()
-        return run_iterate(node, stop=stop)
+        return run_iterate(node, out, err=err, stop=stop)
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=2.0)

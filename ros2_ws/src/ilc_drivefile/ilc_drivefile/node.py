@@ -9,7 +9,6 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rig_contract.convert import time_history_msg
 from rig_contract.qos import LATCHED, RELIABLE, REPORT_TOPIC, TARGET_TOPIC
@@ -18,7 +17,7 @@ from rig_msgs.msg import IterationReport, TimeHistory
 from std_msgs.msg import Header
 
 from .core.campaign import IterationRecord, Observer
-from .parameters import PARAMETERS, IterateSettings, settings_from_values
+from .parameters import PARAMETERS, IterateSettings, ParameterError, descriptor, settings_from_values
 from .ros_rig import RosRig
 
 
@@ -33,8 +32,8 @@ class IlcNode(Node):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [])
         for p in PARAMETERS:
             # dynamic typing: an integer given for a float is converted, not refused by rclpy
-            self.declare_parameter(p.name, p.default, ParameterDescriptor(description=p.description,
-                                                                          dynamic_typing=True, read_only=True))
+            self.declare_parameter(p.name, p.default, descriptor(p))
+        refuse_unknown(self)
         self.settings: IterateSettings = settings_from_values(
             {p.name: self.get_parameter(p.name).value for p in PARAMETERS})
         s = self.settings
@@ -72,6 +71,17 @@ class ReportPublisher(Observer):
     def iteration_done(self, record: IterationRecord, converged: bool) -> None:
         self.last = self.node.report_msg(record, converged, self.channel_names)
         self.node.pub_report.publish(self.last)
+
+
+def refuse_unknown(node: Node) -> None:
+    """ParameterError for a value given (``-p``, a params file's block for this node, overrides)
+    to a parameter the node does not declare, naming the closest one."""
+    from rig_contract.rosargs import unknown_overrides
+    unknown = unknown_overrides(node, [p.name for p in PARAMETERS])
+    if unknown:
+        name, near = unknown[0]
+        raise ParameterError(name, "unknown parameter of iterate" + (f" (did you mean {near}?)" if near else "")
+                             + "; 'iterate --help' lists them")
 
 
 def parameter_values(node: Node) -> dict[str, Any]:

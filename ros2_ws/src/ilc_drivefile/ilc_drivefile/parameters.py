@@ -64,9 +64,18 @@ def _non_empty(v: Any) -> Optional[str]:
 
 
 def _channel_map(v: Any) -> Optional[str]:
+    """'target=rig,...' with no target channel given twice and no rig channel taken twice."""
+    rig_of: dict[str, str] = {}
+    target_of: dict[str, str] = {}
     for item in filter(None, (s.strip() for s in str(v).split(","))):
         if item.count("=") != 1 or not all(p.strip() for p in item.split("=")):
             return f"expected 'target=rig,...', got {item!r}"
+        target, rig = (p.strip() for p in item.split("="))
+        if rig_of.get(target, rig) != rig:
+            return f"target channel {target!r} is mapped twice, to {rig_of[target]!r} and to {rig!r}"
+        if target_of.get(rig, target) != target:
+            return f"rig channel {rig!r} is given to two target channels, {target_of[rig]!r} and {target!r}"
+        rig_of[target], target_of[rig] = rig, target
     return None
 
 
@@ -135,6 +144,25 @@ PARAMETERS: tuple[Param, ...] = (
           "not a criterion", lambda v: _ratio_band(v)),
 )
 PARAMETER_TABLE: dict[str, Param] = {p.name: p for p in PARAMETERS}
+
+def descriptor(param: Param) -> Any:
+    """The ParameterDescriptor the node declares ``param`` with (and ``--help`` prints): its ROS
+    type, description, read-only; dynamic typing, so the node's own check converts an integer
+    given for a float instead of rclpy refusing it."""
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rig_contract.rosargs import ros_type
+    return ParameterDescriptor(name=param.name, type=ros_type(param.kind), description=param.description,
+                               dynamic_typing=True, read_only=True)
+
+
+def help_rows() -> list[Any]:
+    """The ``--help`` table: name, type, default and meaning from each parameter's descriptor."""
+    from rig_contract.rosargs import Row, type_name
+    rows = []
+    for p in PARAMETERS:
+        d = descriptor(p)
+        rows.append(Row(d.name, type_name(d.type), p.default, d.description))
+    return rows
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
-from rig_contract import qos
+from rig_contract import qos, rosargs
 from rig_contract.chunks import Assembled, ChunkAssembler, ChunkError, chunk_messages, needs_chunks, publish_chunks
 from rig_contract.codes import PURPOSE_NAMES, RESULT_CODES, STATE_CODES
 from rig_contract.convert import channels_msg, samples_array, time_history_msg
@@ -321,6 +321,31 @@ def drive_request(whole: Assembled) -> DriveRequest:
                         purpose=int(whole.purpose), iteration=int(whole.iteration))
 
 
+def command_line_problem(argv: list[str]) -> Optional[str]:
+    """The one line refusing a malformed ROS argument or params file (or one without a block for
+    this node), or None; a params file's blocks for other nodes are warned about on stderr.
+
+    Parameters
+    ----------
+    argv : list of str
+        The command line, program name first.
+
+    Returns
+    -------
+    str or None
+        What is wrong, one line.
+    """
+    _, ros = rosargs.split_args(argv[1:])
+    try:
+        files = rosargs.check_ros_args(ros)
+        ns, name = rosargs.node_name_of(ros, "rig_sim")
+        for warning in rosargs.params_file_blocks(files, ns, name):
+            sys.stderr.write(f"rig_sim: warning: {warning}\n")
+    except rosargs.ArgumentError as exc:
+        return str(exc)
+    return None
+
+
 def run(args: Optional[list[str]], stop: threading.Event) -> int:
     """Run the node until ``stop`` is set (by SIGINT or SIGTERM, see :mod:`rig_sim.cli`).
 
@@ -337,10 +362,13 @@ def run(args: Optional[list[str]], stop: threading.Event) -> int:
         0 after a clean stop; 2 after a bad parameter (one line ``rig_sim: error: parameter
         <name>: <reason>`` on stderr).
     """
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # malformed --ros-args
-        sys.stderr.write(f"rig_sim: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}\n")
+    argv = list(sys.argv if args is None else args)
+    problem = command_line_problem(argv)
+    if problem is None:
+        problem = rosargs.init(argv, signal_handler_options=SignalHandlerOptions.NO)
+        problem = problem and f"ROS arguments: {problem}"
+    if problem:
+        sys.stderr.write(f"rig_sim: error: {problem}\n")
         return 2
     node: Optional[RigSimNode] = None
     executor = SingleThreadedExecutor()

@@ -14,6 +14,7 @@ from typing import Any, Optional
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rig_contract.rosargs import Row, ros_type, type_name, unknown_overrides
 
 from .core.base import RigModel
 from .core.registry import DEFAULT_RIG, RIG_NAMES, canonical_rig_name
@@ -22,6 +23,7 @@ from .core.scaled_linear import MAX_CHANNELS
 MAX_SAMPLE_RATE = 8192.0
 
 __all__ = ["ParameterError", "ParamSpec", "PARAMETERS", "NodeSettings", "declare_settings", "apply_limits",
+           "descriptor", "help_rows",
            "coerce", "rig_kwargs", "check_channels", "default_rig_name", "optional_float"]
 
 
@@ -65,6 +67,37 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("response_limits", [0.0], "float_list", "per response channel |y| limit (interlock); [0.0] = "
                                                       "the model's"),
 )
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ParameterDescriptor the node declares ``spec`` with (and ``--help`` prints).
+
+    Parameters
+    ----------
+    spec : ParamSpec
+        The parameter.
+
+    Returns
+    -------
+    ParameterDescriptor
+        Its ROS type, description and read-only flag; dynamic typing, so the node's own check
+        (:func:`coerce`) converts an integer given for a float instead of rclpy refusing it.
+    """
+    return ParameterDescriptor(name=spec.name, type=ros_type(spec.kind), description=spec.description,
+                               read_only=spec.read_only, dynamic_typing=True)
+
+
+def help_rows() -> list[Row]:
+    """The ``rig_sim --help`` table, from the descriptors the node declares.
+
+    Returns
+    -------
+    list of Row
+        Name, type, default and meaning of every parameter.
+    """
+    return [Row(d.name, type_name(d.type), spec.default, d.description + ("" if spec.read_only else
+                                                                          " (may be set while running)"))
+            for spec, d in ((spec, descriptor(spec)) for spec in PARAMETERS)]
 
 
 def coerce(spec: ParamSpec, value: Any) -> Any:
@@ -135,9 +168,13 @@ def declare_settings(node: Node) -> NodeSettings:
     """
     values: dict[str, Any] = {}
     for spec in PARAMETERS:
-        descriptor = ParameterDescriptor(description=f"({spec.kind}) {spec.description}",
-                                         read_only=spec.read_only, dynamic_typing=True)
-        node.declare_parameter(spec.name, spec.default, descriptor)
+        node.declare_parameter(spec.name, spec.default, descriptor(spec))
+    unknown = unknown_overrides(node, [spec.name for spec in PARAMETERS])
+    if unknown:
+        name, near = unknown[0]
+        raise ParameterError(name, "unknown parameter of rig_sim" + (f" (did you mean {near}?)" if near else "")
+                             + "; 'rig_sim --help' lists them")
+    for spec in PARAMETERS:
         values[spec.name] = coerce(spec, node.get_parameter(spec.name).value)
     s = NodeSettings(**values)
     if s.real_time_factor < 0:
