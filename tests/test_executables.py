@@ -79,6 +79,37 @@ def test_iterate_into_a_pipe_closed_after_one_line_converges_and_exits_0(tmp_pat
         assert (tmp_path / "latest" / name).is_file(), name
 
 
+def test_the_ros_log_file_holds_the_run_and_the_console_shows_each_line_once(tmp_path: Path):
+    """Iteration lines and errors also go through the rclpy logger: the ROS log file (ROS_LOG_DIR)
+    of a converged run holds every iteration line and the final line, a failed run's its error line;
+    on the console each line appears once (stdout: iterations; stderr: the logger's own lines)."""
+    domain = next_domain_id()
+    logs = tmp_path / "log"
+    rig = Rig(domain, "rig:=linear", "seed:=2")
+    try:
+        run_env = {**_env(domain), "ROS_LOG_DIR": str(logs / "ok")}
+        ok = subprocess.run([executable("ilc_drivefile", "iterate"), "--ros-args", "-p", f"output_dir:={tmp_path}",
+                             "-p", "identification_s:=32.0"], env=run_env, capture_output=True, text=True, timeout=180)
+    finally:
+        rig.stop()
+    failed = subprocess.run([executable("ilc_drivefile", "iterate"), "--ros-args", "-p", "rig_timeout_s:=1.0",
+                             "-p", f"output_dir:={tmp_path / 'none'}"],
+                            env={**_env(next_domain_id()), "ROS_LOG_DIR": str(logs / "failed")},
+                            capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and failed.returncode == 3, ok.stderr + failed.stderr
+    text = "".join(p.read_text() for p in (logs / "ok").glob("*.log"))
+    iterations = [ln for ln in ok.stdout.splitlines() if ln.startswith("k=")]
+    assert len(iterations) >= 2
+    for line in iterations + [ok.stdout.splitlines()[-1]]:
+        assert f"[ilc_drivefile]: {line}" in text, line
+    assert "[INFO]" in text and "rig 'linear' at 256 Hz" in text
+    assert not any("k=" in ln for ln in ok.stderr.splitlines())                  # not twice on the console
+    assert sum("rig 'linear' at 256 Hz" in ln for ln in ok.stderr.splitlines()) == 1
+    (err_line,) = [ln for ln in failed.stderr.splitlines() if "error:" in ln]
+    failed_log = "".join(p.read_text() for p in (logs / "failed").glob("*.log"))
+    assert f"[ERROR]" in failed_log and err_line in failed_log, failed_log
+
+
 def _one_line_error(out: subprocess.CompletedProcess) -> str:
     text = out.stdout + out.stderr
     assert "Traceback" not in text, text

@@ -1,7 +1,7 @@
 """What ``iterate`` prints on stdout: one line per iteration, and the identification's figures."""
 from __future__ import annotations
 
-from typing import TextIO
+from typing import Callable, Optional, TextIO
 
 import numpy as np
 
@@ -12,13 +12,18 @@ from .core.frf import FrfEstimate
 class ConsoleObserver(Observer):
     """One line per iteration with every channel's relative RMS error (eq 39)."""
 
-    def __init__(self, channel_names: list[str], band: tuple[float, float], out: TextIO) -> None:
+    def __init__(self, channel_names: list[str], band: tuple[float, float], out: TextIO,
+                 record: Optional[Callable[[str], None]] = None) -> None:
+        """``record``: also called with every line printed (the run's log: the ROS log file, /rosout)."""
         self.names = channel_names
         self.band = band
         self.out = out
+        self.record = record
 
     def _print(self, text: str) -> None:
         print(text, file=self.out, flush=True)
+        if self.record is not None:
+            self.record(text)
 
     def playout_done(self, playout: Playout) -> None:
         if playout.purpose == "identification":

@@ -30,6 +30,7 @@ from .preparation import Prepared, prepare, rig_identity
 from .recording import CampaignRecording
 from .ros_rig import RigError
 from .rundir import LAYOUT, RunDirectory
+from .runlog import EchoLogger, echo_wanted
 from .stop import StopRequest
 from .streams import console, reopen_closed_fds
 
@@ -49,23 +50,26 @@ class ExitCode(IntEnum):
 EXIT_CONVERGED, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_RIG, EXIT_OUTPUT = 0, 1, 2, 3, 4
 
 
-def error(err: TextIO, message: Any) -> None:
-    """The one line on stderr that says why iterate stops."""
+def error(err: TextIO, message: Any, log: Optional[EchoLogger] = None) -> None:
+    """The one line on stderr that says why iterate stops (also into the run's log, once a node exists)."""
     print(f"iterate: error: {message}", file=err, flush=True)
+    if log is not None:
+        log.record_error(f"iterate: error: {message}")
 
 
 def checked(node: IlcNode, err: TextIO, stop: Optional[StopRequest]) -> tuple[int, Optional[Prepared]]:
     """:func:`.preparation.prepare` with its exceptions turned into one line and an exit status."""
+    log = node.get_logger()
     try:
         return ExitCode.CONVERGED, prepare(node.rig, node.settings, stop)
     except OutputError as exc:
-        error(err, f"output_dir: {exc}")
+        error(err, f"output_dir: {exc}", log)
         return ExitCode.OUTPUT, None
     except (InputError, ParameterError, CampaignError) as exc:
-        error(err, exc)
+        error(err, exc, log)
         return ExitCode.BAD_INPUT, None
     except RigError as exc:
-        error(err, exc)
+        error(err, exc, log)
         return ExitCode.RIG, None
 
 
@@ -98,7 +102,7 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
     except OutputError as exc:
         if p.lock is not None:
             p.lock.release()
-        error(err, exc)
+        error(err, exc, node.get_logger())
         return ExitCode.OUTPUT
     try:
         return _run_in(node, run, p, out, extra_observers, err, stop)
@@ -122,7 +126,7 @@ def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_ob
     try:
         recording = CampaignRecording(node, run, target, info, out=out, settings=s, campaign_id=campaign_id)
     except OutputError as exc:
-        error(err, exc)
+        error(err, exc, node.get_logger())
         return ExitCode.OUTPUT
     extra = {"parameters": s.values, "target_sha256": p.target_sha256, "campaign_id": campaign_id,
              "rig": {**rig_identity(info), "drive_channels": info.drive_channels,
@@ -130,7 +134,8 @@ def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_ob
     if p.continued_from:
         extra["continued_from"] = p.continued_from
     report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate))
-    observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out),
+    observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out,
+                                                                     node.get_logger().record),
                           ReportPublisher(node, list(target.channel_names)),
                           RunCheckpoint(run, s, info, extra, before_save=recording.drain),
                           IterationDrives(run, info, rpc_options(s, info), p.runner.ctx.taper)
@@ -141,7 +146,7 @@ def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_ob
     except BaseException:
         recording.close(None)
         raise
-    code = finish(run, recording, report, result, p, out, err, stop)
+    code = finish(run, recording, report, result, p, out, err, stop, node.get_logger())
     for text in run.clip_reports.values():
         node.get_logger().warning(text)
     return code
@@ -160,8 +165,8 @@ class LimitReporter(Observer):
 
 
 def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRenderer, result: CampaignResult,
-           p: Prepared, out: TextIO, err: TextIO, stop: Optional[StopRequest]) -> int:
-    """Write the outputs and say how the campaign ended; the exit status."""
+           p: Prepared, out: TextIO, err: TextIO, stop: Optional[StopRequest], log: Optional[EchoLogger] = None) -> int:
+    """Write the outputs and say how the campaign ended (on the console and into the run's log); the exit status."""
     try:
         write_final(run, result, p.target, p.info, p.settings, recording.close, report, taper=p.runner.ctx.taper)
     except OutputError as exc:
@@ -170,16 +175,20 @@ def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRender
         except OSError:
             pass
         run.remove_temporaries()
-        error(err, f"{exc}; the run in {run.path} is incomplete (no summary.json)")
+        error(err, f"{exc}; the run in {run.path} is incomplete (no summary.json)", log)
         return ExitCode.OUTPUT
     if result.failure is not None:
         error(err, f"campaign stopped: {result.stop_reason}; {len(result.iterations)} completed iterations "
-                   f"kept in {run.path}" + ("; resume:=" + str(run.path) if result.failure.kind == "stopped" else ""))
+                   f"kept in {run.path}" + ("; resume:=" + str(run.path) if result.failure.kind == "stopped" else ""),
+              log)
         if result.failure.kind == "stopped":
             return stop.exit_code() if stop is not None else ExitCode.SIGINT
         return ExitCode.OUTPUT if result.failure.kind == "output" else ExitCode.RIG
-    print(f"iterate: {result.stop_reason}; {result.total_playouts} playouts "
-          f"(+{result.playouts['identification']} identification); outputs in {run.path}", file=out, flush=True)
+    line = (f"iterate: {result.stop_reason}; {result.total_playouts} playouts "
+            f"(+{result.playouts['identification']} identification); outputs in {run.path}")
+    print(line, file=out, flush=True)
+    if log is not None:
+        log.record(line)
     return ExitCode.CONVERGED if result.converged else ExitCode.NOT_CONVERGED
 
 
@@ -258,7 +267,7 @@ def _check_params_files(files: list[str], args: list[str], err: TextIO) -> bool:
 
 
 def _main(argv: Optional[list[str]] = None) -> int:
-    from rig_contract.rosargs import init
+    from rig_contract.rosargs import init, split_args
     args = list(sys.argv if argv is None else argv)
     reopen_closed_fds()            # no run file may take descriptor 1 or 2 (C loggers write there)
     out, err = console(sys.stdout), console(sys.stderr)
@@ -267,7 +276,9 @@ def _main(argv: Optional[list[str]] = None) -> int:
         return code
     if not _check_params_files(files, args, err):
         return ExitCode.BAD_INPUT
-    problem = init(args, signal_handler_options=SignalHandlerOptions.NO)
+    echo = echo_wanted(split_args(args[1:])[1])
+    problem = init(args + (["--ros-args", "--disable-stdout-logs"] if echo else []),
+                   signal_handler_options=SignalHandlerOptions.NO)
     if problem:
         error(err, f"ROS arguments: {problem}")
         return ExitCode.BAD_INPUT
@@ -278,9 +289,9 @@ def _main(argv: Optional[list[str]] = None) -> int:
     spin = None
     try:
         try:
-            node = IlcNode(stop=stop)
+            node = IlcNode(stop=stop, echo_log=echo)
         except ParameterError as exc:
-            error(err, exc)
+            error(err, exc, EchoLogger(rclpy.logging.get_logger("ilc_drivefile"), echo=False))
             return ExitCode.BAD_INPUT
         stop.on_request(node.rig.wake)
         executor = SingleThreadedExecutor()

@@ -19,6 +19,7 @@ from std_msgs.msg import Header
 from .core.campaign import IterationRecord, Observer
 from .parameters import PARAMETERS, IterateSettings, ParameterError, descriptor, settings_from_values
 from .ros_rig import RosRig
+from .runlog import EchoLogger
 
 
 class IlcNode(Node):
@@ -28,8 +29,11 @@ class IlcNode(Node):
     """
 
     def __init__(self, *, context=None, node_name: str = "ilc_drivefile", parameter_overrides=None,
-                 on_result=None, stop=None) -> None:
+                 on_result=None, stop=None, echo_log: bool = False) -> None:
+        """``echo_log``: rcl's console output is off (the executable's ``--disable-stdout-logs``);
+        the node's logger echoes on stderr itself (:mod:`.runlog`)."""
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [])
+        self._run_logger = EchoLogger(super().get_logger(), echo=echo_log)
         for p in PARAMETERS:
             # dynamic typing: an integer given for a float is converted, not refused by rclpy
             self.declare_parameter(p.name, p.default, descriptor(p))
@@ -42,6 +46,11 @@ class IlcNode(Node):
         self.pub_target = self.create_publisher(TimeHistory, TARGET_TOPIC, LATCHED)
         self.pub_report = self.create_publisher(IterationReport, REPORT_TOPIC, RELIABLE)
         self.campaign_id = self.rig.campaign_tag
+
+    def get_logger(self) -> EchoLogger:   # type: ignore[override]
+        """The node's logger (:class:`~ilc_drivefile.runlog.EchoLogger`: rcl, and the console echo)."""
+        logger = getattr(self, "_run_logger", None)
+        return logger if logger is not None else EchoLogger(super().get_logger(), echo=False)
 
     def stamp(self) -> Header:
         return Header(stamp=self.get_clock().now().to_msg())
