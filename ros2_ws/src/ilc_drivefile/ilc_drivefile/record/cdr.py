@@ -4,12 +4,15 @@
 at a time, so a 24 x 30 min record is never copied whole; ``rig_msgs/SampleFrame`` is
 encoded for many frames at once into a (frames x bytes) numpy array. Both give the bytes
 ``rclpy.serialization.serialize_message`` gives for the same message (tests compare them).
+Every other message of the record is encoded by :func:`encode` from its fields (rosidl
+introspection), not by rclpy's serializer, whose output for a message with an empty
+``float64[]`` ends in bytes that strict readers refuse.
 """
 from __future__ import annotations
 
 import struct
 from collections.abc import Iterator, Sequence
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
@@ -90,6 +93,73 @@ def time_history(*, stamp_ns: int, record_id: str, rig_name: str, kind: int, pur
                 yield memoryview(np.ascontiguousarray(col, dtype="<f8")).cast("B")
 
     return size, buffers()
+
+
+#: CDR primitive types: (struct code, size) -- numpy takes the same little-endian codes
+PRIMITIVES = {"boolean": ("?", 1), "byte": ("B", 1), "char": ("B", 1), "octet": ("B", 1), "uint8": ("B", 1),
+              "int8": ("b", 1), "uint16": ("H", 2), "int16": ("h", 2), "uint32": ("I", 4), "int32": ("i", 4),
+              "float": ("f", 4), "uint64": ("Q", 8), "int64": ("q", 8), "double": ("d", 8)}
+
+
+def _element_type(kind: str) -> tuple[str, Optional[int], bool]:
+    """(element type, fixed length or None, has a length prefix) of a field type such as
+    ``sequence<double>``, ``sequence<rig_msgs/Channel, 4>``, ``double[3]``, ``string<=8``."""
+    if kind.startswith("sequence<"):
+        return kind[len("sequence<"):-1].split(",")[0].strip(), None, True
+    if kind.endswith("]") and "[" in kind:
+        base, n = kind[:-1].split("[")
+        return base, int(n), False
+    return kind, None, False
+
+
+def _octets(values: Any) -> Any:
+    """rclpy gives ``byte``/``octet`` values as bytes objects: as integers."""
+    if isinstance(values, (bytes, bytearray)):
+        return list(values)
+    return [v[0] if isinstance(v, (bytes, bytearray)) else v for v in values]
+
+
+def _put_value(p: CdrPrefix, kind: str, value: Any) -> None:
+    if kind in PRIMITIVES:
+        p.put(PRIMITIVES[kind][0], _octets([value])[0] if kind in ("byte", "octet") else value)
+    elif kind.startswith("string") or kind.startswith("wstring"):
+        p.string(str(value))
+    else:
+        _put_message(p, value)
+
+
+def _put_message(p: CdrPrefix, msg: Any) -> None:
+    """Every field of a ROS message object, in order, by its type string (rosidl introspection)."""
+    for name, kind in msg.get_fields_and_field_types().items():
+        value = getattr(msg, name)
+        element, fixed, prefixed = _element_type(kind)
+        if fixed is None and not prefixed:
+            _put_value(p, kind, value)
+            continue
+        n = len(value)
+        if prefixed:
+            p.put("I", n)
+        if element in PRIMITIVES and n:
+            code, size = PRIMITIVES[element]
+            p.align(size)
+            p.buf += np.asarray(_octets(value) if element in ("byte", "octet") else value, dtype="<" + code).tobytes()
+        elif element not in PRIMITIVES:
+            for v in value:
+                _put_value(p, element, v)
+
+
+def encode(msg: Any) -> bytes:
+    """The CDR (XCDR1, little endian) of any ROS 2 message object: every padding byte zero, and the
+    message exactly as long as its fields.
+
+    rclpy's serializer sizes its buffer by an estimate that counts alignment for empty 8-byte
+    sequences (an empty ``float64[]``): such a message ends in 4-8 bytes of uninitialised memory
+    that strict readers refuse ("CDR message size mismatch" in ``rosbags``); every message of the
+    record is encoded here instead (rclpy decodes these bytes to the same message: tested).
+    """
+    p = CdrPrefix()
+    _put_message(p, msg)
+    return ENCAPSULATION + bytes(p.buf)
 
 
 def sample_frames(stamps_ns: np.ndarray, values: np.ndarray, *, drive_id: str, iteration: int,

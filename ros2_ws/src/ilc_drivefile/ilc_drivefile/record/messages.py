@@ -1,7 +1,7 @@
 """The record's messages: JSON events, the FRF arrays and the playout signals, as bytes.
 
-Small messages are built from the real ROS classes and serialized with rclpy; the bulky
-TimeHistory and SampleFrame messages go through :mod:`.cdr`. Values are JSON-cleaned here
+Small messages are built from the real ROS classes and encoded by :func:`.cdr.encode` from their
+fields; the bulky TimeHistory and SampleFrame messages go through :mod:`.cdr`'s streaming encoders. Values are JSON-cleaned here
 (numpy to Python, NaN/Inf to null) so every event is strict JSON.
 """
 from __future__ import annotations
@@ -19,8 +19,9 @@ def clean(value: Any) -> Any:
 
 
 def serialize(msg: Any) -> bytes:
-    from rclpy.serialization import serialize_message
-    return serialize_message(msg)
+    """The message's exact CDR (:func:`.cdr.encode`: what strict readers such as rosbags require)."""
+    from .cdr import encode
+    return encode(msg)
 
 
 def string_msg(payload: Any) -> bytes:

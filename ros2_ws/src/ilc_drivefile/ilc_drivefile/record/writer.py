@@ -287,12 +287,12 @@ class CampaignRecorder(Observer):
             if cur is not None:
                 cur["drive_id"] = str(drive_msg.id)
             ns = self.timeline.ns(t)
-            completed = result_msg.result == 0
-            drive, result = (without_samples(drive_msg), without_samples(result_msg)) if completed else \
-                (drive_msg, result_msg)
+            keep = result_msg.result != 0
+            drive, result = (drive_msg, result_msg) if keep else (without_samples(drive_msg),
+                                                                  without_samples(result_msg))
             self._worker.submit(lambda w: (w.add_small("/rig/drive", ns, serialize(drive)),
                                            w.add_small("/rig/playout_result", ns, serialize(result))))
-            if not completed:
+            if keep:
                 from rig_contract.codes import RESULT_NAMES
                 self._event("interlock" if result_msg.result == 1 else "playout_failed", t,
                             source="rig/playout_result", drive_id=result_msg.drive_id,
