@@ -177,3 +177,40 @@ def test_latest_whatever_is_in_its_place(lab, tmp_path, kind):
     assert out.returncode == 4 and str(latest) in line and kind in line, out.stderr
     assert names == ["latest"]                                      # no run directory, no stray link
     assert (latest / "mine.txt" if kind == "directory" else latest).read_text() == "keep me"
+
+
+def test_a_resume_on_another_rig_is_refused_unless_told_to_continue_on_it(tmp_path):
+    """A campaign on rig suspension resumed on rig bump-stop (the same channel names): refused in one
+    line; with continue_on_rig:=true it goes on in a new run directory, identified again on the new
+    rig and starting from the last accepted drive."""
+    from ilc_drivefile.core.files import read_time_history
+    from ilc_drivefile.runs_cli import find_drive
+    domain = next_domain_id()
+    params = ("identification_s:=16.0", "nfft:=256", "max_iterations:=1", "tolerance_pct:=0.0001",
+              f"output_dir:={tmp_path / 'runs'}", "rig_timeout_s:=20.0")
+    rig = Rig(domain, "rig:=suspension")
+    try:
+        first = run_iterate(domain, *params)
+    finally:
+        rig.stop()
+    assert first.returncode == 1, first.stdout + first.stderr
+    old = (tmp_path / "runs" / "latest").resolve()
+    before = snapshot(old)
+    rig = Rig(domain, "rig:=bump-stop")
+    try:
+        refused = run_iterate(domain, f"resume:={old}", "rig_timeout_s:=20.0")
+        cont = run_iterate(domain, f"resume:={old}", "continue_on_rig:=true", "rig_timeout_s:=20.0")
+    finally:
+        rig.stop()
+    (line,) = error_lines(refused.stdout + refused.stderr)
+    assert refused.returncode == 2 and "another rig" in line and "'suspension'" in line and "'bump-stop'" in line
+    assert "continue_on_rig:=true" in line
+    assert cont.returncode == 1, cont.stdout + cont.stderr
+    assert snapshot(old) == before                                 # the old run is left as it was
+    new = (tmp_path / "runs" / "latest").resolve()
+    assert new != old
+    summary = json.loads((new / "summary.json").read_text())
+    assert summary["rig"] == "bump-stop" and summary["playouts"]["identification"] == 1   # identified again
+    msg, _, _ = find_drive(new / "campaign.mcap", 0, "initial")
+    last = read_time_history(old / "drive_final.csv").data
+    np.testing.assert_allclose(msg.data, last, rtol=1e-5, atol=1e-6 * np.abs(last).max())

@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RigStatus.msg"
   "msg/IterationReport.msg"
   "msg/SampleFrame.msg"
+  "msg/PlayoutLease.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

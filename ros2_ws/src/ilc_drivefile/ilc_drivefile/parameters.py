@@ -130,7 +130,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("rig_name", "", "name of the rig to use when several share a namespace; empty = the only one"),
     Param("resume", "", "continue the campaign of this run directory (or 'latest') where it stopped"),
     Param("continue_on_rig", False, "resume on a rig other than the campaign's (another name, model or kernel): "
-          "a new run directory, identified again, starting from the last accepted drive"),
+          "a new run directory (beside the old one unless output_dir is given), identified again, starting "
+          "from the last accepted drive"),
     Param("initial_drive_file", "", "start from this drive (.drv/.rsp RPC III or .csv) instead of u0 = level * Z r"),
     Param("frf_from", "", "reuse the identification of an earlier run directory (or an frf.npz file): "
           "no identification playout"),

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
@@ -136,7 +136,7 @@ def _check_same_channels(extra: dict[str, Any], info: RigInfo, where: Path) -> N
                              f"this rig has {now!r}")
 
 
-def other_rig(extra: dict[str, Any], info: RigInfo) -> str:
+def checkpoint_rig_differs(extra: dict[str, Any], info: RigInfo) -> str:
     """How the rig differs from the one the checkpoint's campaign ran on ("" = the same rig): every
     identity field both name (a status without a model or kernel, e.g. an older bridge's, is not compared)."""
     was, now = extra.get("rig", {}), rig_identity(info)
@@ -249,12 +249,13 @@ def _prepare(rig: RosRig, settings: IterateSettings, resume: Optional[_Resume], 
     if resume is not None:
         assert resume.state is not None
         _check_resumed(resume.state, resume.extra, settings, target, info, resume.run, digest)
-        differs = other_rig(resume.extra, info)
+        differs = checkpoint_rig_differs(resume.extra, info)
         if differs and not settings.continue_on_rig:
             raise InputError(str(resume.run / CHECKPOINT), "rig", f"the campaign ran on another rig ({differs}); "
                              "continue_on_rig:=true continues it on this one (identified again)")
         if differs:   # a new campaign on this rig, from the last accepted drive, in a new run directory
             initial = resume.state.drive if resume.state.history else None
+            settings = _beside(settings, resume.run)
             continued_from, resume = str(resume.run), _released(resume)
     reuse = settings.frf_from and resume is None and not continued_from    # another rig is identified again
     estimate = load_estimate(settings.frf_from, info) if reuse else None
@@ -264,6 +265,16 @@ def _prepare(rig: RosRig, settings: IterateSettings, resume: Optional[_Resume], 
                     resume_dir=resume.run if resume is not None else None, target_sha256=digest,
                     campaign_id=str(resume.extra.get("campaign_id", "")) if resume is not None else "",
                     lock=resume.lock if resume is not None else None, continued_from=continued_from)
+
+
+def _beside(settings: IterateSettings, run: Path) -> IterateSettings:
+    """The settings of a campaign continued on another rig: its run directory goes beside the old one
+    unless ``output_dir`` says where."""
+    if settings.output_dir != PARAMETER_TABLE["output_dir"].default:
+        return settings
+    where = str(run.parent)
+    check_output_dir(where)
+    return replace(settings, output_dir=where, values={**settings.values, "output_dir": where})
 
 
 def _released(resume: _Resume) -> None:

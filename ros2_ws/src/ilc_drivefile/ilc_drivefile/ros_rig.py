@@ -5,28 +5,37 @@ The ILC side finds the rig (its ``rig/status``, in any namespace), publishes ``r
 rig_contract.chunks.CHUNK_BYTES in pieces on ``rig/drive_chunks`` when the rig subscribes to
 them) and waits for the ``rig/playout_result`` carrying the same id (its response reassembled
 from ``rig/response_chunks`` when it comes in pieces), while it watches the status heartbeat: a rig
-silent for three status periods (and at least a second) is dead. On a stop request the playout in flight is
-aborted with the rig's ``rig/abort`` service. Any rig bridge that honours these topics
-(rig_contract.qos) can be iterated on.
+silent for three status periods (and at least a second) is dead. While it waits it renews its lease
+on the drive (``rig/playout_lease``; the drive carries the lease and its deadline), and it resends
+the drive at once when the rig restarted (another instance id in its status) or reports idle for
+more than two status periods (:mod:`.rig_watch`). What it gives up on -- a dead rig, a timeout, a
+stop -- it aborts: the lease revoked and the rig's ``rig/abort`` service called (best effort; on a
+stop it waits for the answer). Any rig bridge that honours these topics (rig_contract.qos) can be
+iterated on.
 """
 from __future__ import annotations
 
 import threading
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import replace
 from typing import Callable, Optional
 
 import numpy as np
 from rclpy.node import Node
 from rig_contract.chunks import Assembled, ChunkError, PieceBox, chunk_messages, needs_chunks, publish_chunks
-from rig_contract.codes import RESULT_CODES
+from rig_contract.codes import RESULT_CODES, STATE_CODES
 from rig_contract.convert import channel_names, time_history_array, time_history_msg
-from rig_contract.qos import (ABORT_SERVICE, CHUNKS, DRIVE_CHUNKS_TOPIC, DRIVE_TOPIC, LATCHED, RELIABLE,
+from rig_contract.qos import (ABORT_SERVICE, CHUNKS, DRIVE_CHUNKS_TOPIC, DRIVE_TOPIC, LATCHED, LEASE_TOPIC, RELIABLE,
                               RESPONSE_CHUNKS_TOPIC, RESULT_TOPIC, RESULTS, STATUS_TOPIC)
-from rig_msgs.msg import PlayoutResult, RigStatus, TimeHistory, TimeHistoryChunk
+from rig_msgs.msg import PlayoutLease, PlayoutResult, RigStatus, TimeHistory, TimeHistoryChunk
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
+
+from .rig_info import (RigAborted, RigError, RigInfo, RigSilent, RigTripped, _normalise, check_rig_info,  # noqa: F401
+                       expects_pieces, other_rig, status_namespaces, with_response)
+from .rig_watch import (CLIENT_STALL_S, LEASE_PERIOD_S, SILENT_MIN_S, SILENT_PERIODS, Heartbeat, InFlight,  # noqa: F401
+                        StatusSeen, fresh, lease_for)
 
 #: how long after the first rig is seen the graph is watched for a second one, s (1 s was too
 #: short: on a loaded 2-core machine the second of two running rigs appeared later than that, and
@@ -35,156 +44,8 @@ from std_srvs.srv import Trigger
 #: announcement burst and was found only at the next periodic one; 5 s: 0 of 8; driving the wrong
 #: rig costs more than a few seconds)
 DISCOVERY_GRACE_S = 5.0
-#: heartbeat periods of silence after which the rig is dead
-SILENT_PERIODS = 3.0
-#: and at least this long, s: a fast heartbeat (0.1-0.2 s) is late by more than three periods
-#: whenever the ILC process is busy for a moment (an update, a record write, a loaded machine)
-SILENT_MIN_S = 1.0
-#: a gap longer than this between two of the client's own liveness checks (polled every 0.1 s)
-#: means this process stalled (swapping, a stolen CPU, a call holding the GIL); the excess is not
-#: counted as the rig's silence, since the rig's statuses of that time wait unread in our queue
-#: (a CI run once saw "silent for 3.0 s" with a 1 s limit: the check itself had not run for 2 s)
-CLIENT_STALL_S = 0.5
 #: a response in pieces none of which arrived for this long is incomplete (the drive is retried), s
 PIECE_IDLE_S = 30.0
-
-
-class RigError(RuntimeError):
-    """The rig did not play a drive: missing, dead, timed out, tripped or rejected (one line)."""
-
-
-class RigTripped(RigError):
-    """An interlock of the rig aborted the playout."""
-
-    def __init__(self, channel: str, reason: str) -> None:
-        self.channel = channel
-        self.reason = reason
-        super().__init__(f"rig tripped on {channel or 'an unnamed channel'}: {reason}")
-
-
-class RigAborted(RigError):
-    """The playout was aborted on request (a stop of the campaign)."""
-
-
-@dataclass(frozen=True)
-class RigInfo:
-    """What the rig's status says about it."""
-
-    name: str
-    sample_rate: float
-    drive_channels: list[str]
-    drive_units: list[str]
-    response_channels: list[str]
-    response_units: list[str]
-    drive_limits: np.ndarray
-    response_limits: np.ndarray
-    namespace: str = ""
-    kernel: str = ""
-    model: str = ""           # the rig's model or type (empty: its status does not say)
-    instance: str = ""        # this run of the rig's controller (changes when it restarts; empty: not said)
-
-    @classmethod
-    def from_status(cls, st: RigStatus, namespace: str = "") -> "RigInfo":
-        return cls(name=st.rig_name, sample_rate=float(st.sample_rate), drive_channels=list(st.drive_channels),
-                   drive_units=list(st.drive_units), response_channels=list(st.response_channels),
-                   response_units=list(st.response_units),
-                   drive_limits=np.asarray(st.drive_limits, dtype=np.float64),
-                   response_limits=np.asarray(st.response_limits, dtype=np.float64), namespace=namespace,
-                   kernel=str(getattr(st, "kernel", "")), model=str(getattr(st, "model", "")),
-                   instance=str(getattr(st, "instance_id", "")))
-
-
-def check_rig_info(info: RigInfo) -> None:
-    """RigError unless the rig's status describes a rig one can iterate on."""
-    problems = []
-    if not (np.isfinite(info.sample_rate) and info.sample_rate > 0):
-        problems.append(f"sample rate {info.sample_rate!r}")
-    for what, names, units, limits in (("drive", info.drive_channels, info.drive_units, info.drive_limits),
-                                       ("response", info.response_channels, info.response_units,
-                                        info.response_limits)):
-        if not names or len(set(names)) != len(names):
-            problems.append(f"{what} channels {names!r} (none, or not unique)")
-        elif len(units) != len(names) or limits.size not in (0, len(names)):
-            problems.append(f"{len(names)} {what} channels with {len(units)} units and {limits.size} limits")
-        elif limits.size and not np.all(np.isfinite(limits) & (limits > 0)):
-            problems.append(f"{what} limits {limits.tolist()!r}")
-    if problems:
-        raise RigError(f"rig {info.name!r} publishes an unusable status: {'; '.join(problems)}")
-
-
-def status_namespaces(node: Node) -> list[str]:
-    """Namespaces with a ``rig/status`` topic of type rig_msgs/RigStatus ("" for the root)."""
-    suffix = "/" + STATUS_TOPIC
-    out = []
-    for name, types in node.get_topic_names_and_types():
-        if name.endswith(suffix) and "rig_msgs/msg/RigStatus" in types:
-            out.append(name[:-len(suffix)])
-    return sorted(out)
-
-
-class Heartbeat:
-    """Arrival times of one rig's status messages, and whether it is still alive."""
-
-    def __init__(self) -> None:
-        self.last: Optional[float] = None
-        self.intervals: list[float] = []
-        self.stated_period = 0.0
-        self.since: Optional[float] = None     # when the current wait began (listen())
-        self.checked: Optional[float] = None   # when dead() last ran
-        self.excused = 0.0                     # this process's own stalls in the current wait, s
-
-    def beat(self, stated_period: float, now: Optional[float] = None) -> None:
-        """A status arrived (``now``: its arrival time, default the monotonic clock's now)."""
-        now = time.monotonic() if now is None else now
-        if self.last is not None:
-            self.intervals = (self.intervals + [now - self.last])[-8:]
-        self.last = now
-        self.stated_period = float(stated_period) if stated_period and stated_period > 0 else 0.0
-
-    @property
-    def period(self) -> float:
-        """The period the rig states, else the longest recent interval and at least 1 s.
-
-        (A rig also publishes its status on every change of state, so short intervals say
-        nothing about the heartbeat.)
-        """
-        if self.stated_period > 0:
-            return self.stated_period
-        return max([1.0] + self.intervals)
-
-    def silent_for(self, now: Optional[float] = None) -> float:
-        """Seconds since the last status (less this process's excused stalls)."""
-        return 0.0 if self.last is None else (time.monotonic() if now is None else now) - self.last
-
-    def limit(self) -> float:
-        """Silence after which the rig is dead, s: three periods, at least ``SILENT_MIN_S``."""
-        return max(SILENT_PERIODS * self.period, SILENT_MIN_S)
-
-    def listen(self, now: Optional[float] = None) -> None:
-        """A wait for the rig begins: :meth:`dead` is polled from here on."""
-        self.since = self.checked = time.monotonic() if now is None else now
-        self.excused = 0.0
-
-    def dead(self, now: Optional[float] = None) -> bool:
-        """Whether the rig has been silent for longer than :meth:`limit` while we listened.
-
-        A gap of more than ``CLIENT_STALL_S`` since the previous call (or :meth:`listen`) is this
-        process's own stall, not the rig's silence: its excess moves the last status forward (the
-        statuses sent meanwhile are still queued for the executor), and no verdict is given before
-        ``CLIENT_STALL_S`` of listening. A rig that really died is still found, ``limit()`` after
-        the stall.
-        """
-        now = time.monotonic() if now is None else now
-        if self.since is not None and now - self.since < CLIENT_STALL_S:
-            self.checked = now
-            return False
-        if self.checked is not None and self.last is not None:
-            stall = now - self.checked - CLIENT_STALL_S
-            if stall > 0:
-                self.last = min(now, self.last + stall)
-                self.excused += stall
-        self.checked = now
-        return self.last is not None and self.silent_for(now) > self.limit()
 
 
 class RosRig:
@@ -214,8 +75,10 @@ class RosRig:
         self.last_drive_id = ""           # id of the last drive the rig played to completion
         self.pub_drive = None
         self.pub_drive_chunks = None
+        self.pub_lease = None
         self.connected_namespace: Optional[str] = None
         self._pieces = PieceBox(prefix=self.campaign_tag + "-")
+        self._inflight: Optional[InFlight] = None   # the drive waited for, watched for a restarted rig
 
     # -- topics of the chosen rig ------------------------------------------------------------
     def topic(self, relative: str) -> str:
@@ -230,6 +93,7 @@ class RosRig:
         n = self.node
         self.pub_drive = n.create_publisher(TimeHistory, self.topic(DRIVE_TOPIC), RELIABLE)
         self.pub_drive_chunks = n.create_publisher(TimeHistoryChunk, self.topic(DRIVE_CHUNKS_TOPIC), CHUNKS)
+        self.pub_lease = n.create_publisher(PlayoutLease, self.topic(LEASE_TOPIC), RELIABLE)
         self.sub_chunks = n.create_subscription(TimeHistoryChunk, self.topic(RESPONSE_CHUNKS_TOPIC),
                                                 self._pieces.add, CHUNKS)
         self.sub_result = n.create_subscription(PlayoutResult, self.topic(RESULT_TOPIC), self._on_result, RESULTS)
@@ -247,6 +111,10 @@ class RosRig:
             self._statuses[msg.rig_name] = msg
             if self.info is not None and msg.rig_name == self.info.name:
                 self.heartbeat.beat(getattr(msg, "status_period", 0.0))
+                if self._inflight is not None:
+                    self._inflight.status(StatusSeen(idle=msg.state == STATE_CODES["idle"], drive_id=msg.drive_id,
+                                                     instance=str(getattr(msg, "instance_id", "")),
+                                                     at=time.monotonic()))
             self._cond.notify_all()
 
     def wake(self) -> None:
@@ -359,23 +227,43 @@ class RosRig:
         A drive above :data:`rig_contract.chunks.CHUNK_BYTES` goes in pieces when the rig
         subscribes to them, and a response that comes in pieces is reassembled; a missing
         answer or missing pieces are retried with the same drive id (the rig answers a
-        retried id from its cache, it does not play it twice).
+        retried id from its cache, it does not play it twice), and so is a drive a restarted
+        or idle rig lost (:class:`~.rig_watch.InFlight`). A drive given up is aborted.
         """
         info = self._require_info()
         self._count += 1
         drive_id = f"{self.campaign_tag}-{self._count:04d}-{purpose or 'drive'}"
         header = Header(stamp=self.node.get_clock().now().to_msg(), frame_id=info.name)
         fields = dict(sample_rate=info.sample_rate, names=info.drive_channels, units=info.drive_units, kind="drive",
-                      purpose=purpose, iteration=iteration, record_id=drive_id, rig_name=info.name, header=header)
+                      purpose=purpose, iteration=iteration, record_id=drive_id, rig_name=info.name, header=header,
+                      lease_s=lease_for(self.heartbeat.period))
         assert self.pub_drive is not None and self.pub_drive_chunks is not None
         chunked = needs_chunks(drive) and self.pub_drive_chunks.get_subscription_count() > 0
         msg = time_history_msg(drive[:0] if chunked else drive, **fields)   # as published (no samples: in pieces)
+        try:
+            return self._attempts(drive, msg, fields, chunked, drive_id)
+        except RigSilent:
+            self._give_up(drive_id)
+            raise
+        finally:
+            with self._cond:
+                self._inflight = None
+
+    def _attempts(self, drive: np.ndarray, msg: TimeHistory, fields: dict, chunked: bool, drive_id: str) -> np.ndarray:
+        info = self._require_info()
         # generous timeout: the playout's own duration (real-time rigs) plus the configured margin
         timeout = self.response_timeout_s + drive.shape[0] / info.sample_rate
+        first_sent = time.monotonic()
         for attempt in range(self.retries + 1):
             self._check_alive(info, drive_id)
+            info = self._check_instance(info)
+            # the rig may not play it once the client stopped waiting for it (every attempt left)
+            msg.deadline_s = fields["deadline_s"] = float((self.retries + 1 - attempt) * timeout)
+            with self._cond:
+                self._inflight = InFlight(drive_id, info.instance, self.heartbeat.period)
             self._send(drive, msg, fields, chunked)
-            result = self._wait_result(drive_id, timeout, info)
+            result = self._wait_result(drive_id, timeout, info, lambda: self._send(drive, msg, fields, chunked),
+                                       first_sent)
             why = f"no response to drive {drive_id} within {timeout:.0f} s"
             if result is not None:
                 t2 = time.monotonic()
@@ -386,9 +274,46 @@ class RosRig:
                     raise RigAborted(f"stopped while the response of drive {drive_id} arrived in pieces")
                 why = (f"response of drive {drive_id}: {self._pieces.describe_missing(drive_id)} "
                        f"after {PIECE_IDLE_S:g} s")
+            elif attempt == self.retries:
+                self._give_up(drive_id)
             if attempt < self.retries:
                 self.node.get_logger().warning(f"{why}; retrying")
         raise RigError(f"{why} ({self.retries + 1} attempts)")
+
+    def _check_instance(self, info: RigInfo) -> RigInfo:
+        """The rig as its latest status describes it: a rig restarted since the last drive must be
+        the same rig (RigError otherwise); its new instance is taken up."""
+        with self._cond:
+            st = self._statuses.get(info.name)
+        now = RigInfo.from_status(st, info.namespace) if st is not None else info
+        if not now.instance or now.instance == info.instance:
+            return info
+        differs = other_rig(info, now)
+        if differs:
+            raise RigError(f"rig {info.name!r} restarted as another rig ({differs}); the campaign does not "
+                           "continue on it")
+        self.node.get_logger().warning(f"rig {info.name!r} restarted (instance {info.instance[:8]} -> "
+                                       f"{now.instance[:8]})")
+        self.info = replace(info, instance=now.instance)
+        return self.info
+
+    def _lease(self, drive_id: str, elapsed_s: float) -> None:
+        """Renew (elapsed_s >= 0) or revoke (< 0) the lease on a drive (rig/playout_lease)."""
+        if self.pub_lease is not None and self.info is not None:
+            self.pub_lease.publish(PlayoutLease(header=Header(stamp=self.node.get_clock().now().to_msg()),
+                                                drive_id=drive_id, rig_name=self.info.name, elapsed_s=float(elapsed_s)))
+
+    def _give_up(self, drive_id: str) -> None:
+        """Best effort, not waited for: the lease on the drive revoked and the rig asked to abort it
+        (a rig that resumes must not finish a drive nobody waits for)."""
+        try:
+            self._lease(drive_id, -1.0)
+            if self.abort_client.service_is_ready():
+                self.abort_client.call_async(Trigger.Request())
+                self.node.get_logger().warning(f"gave drive {drive_id} up: its lease revoked and the rig asked to "
+                                               f"abort it ({self.topic(ABORT_SERVICE)})")
+        except Exception as exc:  # the graph may be going away: best effort only
+            self.node.get_logger().warning(f"gave drive {drive_id} up; could not ask the rig to abort it: {exc}")
 
     def _send(self, drive: np.ndarray, msg: TimeHistory, fields: dict, chunked: bool) -> None:
         t1 = time.monotonic()
@@ -423,7 +348,7 @@ class RosRig:
 
     def _check_alive(self, info: RigInfo, drive_id: str) -> None:
         if self.heartbeat.dead():
-            raise RigError(f"rig {info.name!r} is silent: no status for {self.heartbeat.silent_for():.1f} s "
+            raise RigSilent(f"rig {info.name!r} is silent: no status for {self.heartbeat.silent_for():.1f} s "
                            f"(limit {SILENT_PERIODS:g} periods of {self.heartbeat.period:.3g} s, at least {SILENT_MIN_S:g} s"
                            + (f"; {self.heartbeat.excused:.1f} s of this client's own stalls not counted"
                               if self.heartbeat.excused > 0.05 else "") + ") "
@@ -444,22 +369,57 @@ class RosRig:
             raise RigError(f"response channels {names} differ from the rig status' {info.response_channels}")
         return pieces.data if pieces is not None else time_history_array(result.response)
 
-    def _wait_result(self, drive_id: str, timeout: float, info: RigInfo) -> Optional[PlayoutResult]:
+    def _wait_result(self, drive_id: str, timeout: float, info: RigInfo, resend: Callable[[], None],
+                     first_sent: float) -> Optional[PlayoutResult]:
+        """The rig's answer, or None after ``timeout``; meanwhile the lease is renewed and the drive
+        resent when the rig restarted or lost it (the timeout then starts again)."""
         deadline = time.monotonic() + timeout
+        renewed = 0.0
         with self._cond:
             self.heartbeat.listen()
             while drive_id not in self._results:
                 if self.stop():
                     return self._abort(drive_id)
                 self._check_alive(info, drive_id)
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                if now - renewed >= LEASE_PERIOD_S and fresh(self.heartbeat, now):
+                    self._lease(drive_id, now - first_sent)
+                    renewed = now
+                why = self._inflight.due(now) if self._inflight is not None else ""
+                if why:
+                    info = self._resend(why, info, resend)
+                    deadline = time.monotonic() + timeout
+                    continue
+                left = deadline - now
                 if left <= 0:
                     return None
                 self._cond.wait(min(left, 0.1))
             return self._results.pop(drive_id)
 
+    def _resend(self, why: str, info: RigInfo, resend: Callable[[], None]) -> RigInfo:
+        """Send the drive in flight again now (called with the condition held; released while sending)."""
+        st = self._statuses.get(info.name)
+        instance = str(getattr(st, "instance_id", "")) if st is not None else ""
+        if instance and instance != info.instance:
+            now = RigInfo.from_status(st, info.namespace)
+            differs = other_rig(info, now)
+            if differs:
+                raise RigError(f"rig {info.name!r} restarted as another rig ({differs}); the campaign does not "
+                               "continue on it")
+            info = self.info = replace(info, instance=instance)
+        assert self._inflight is not None
+        self._inflight.resent(instance, why)
+        self.node.get_logger().warning(f"{why}: resending it now")
+        self._cond.release()
+        try:
+            resend()
+        finally:
+            self._cond.acquire()
+        return info
+
     def _abort(self, drive_id: str, wait_s: float = 1.5) -> PlayoutResult:
         """Ask the rig to abort the playout in flight; its RESULT_ABORTED (or whatever comes) or RigAborted."""
+        self._lease(drive_id, -1.0)
         if not self.abort_client.service_is_ready():
             raise RigAborted(f"stopped while the rig played drive {drive_id}; the rig offers no "
                              f"{self.topic(ABORT_SERVICE)} service, so it plays the drive to its end")
@@ -470,27 +430,3 @@ class RosRig:
         if drive_id in self._results:
             return self._results.pop(drive_id)
         raise RigAborted(f"stopped while the rig played drive {drive_id} (no answer to the abort within {wait_s:g} s)")
-
-
-def expects_pieces(result: PlayoutResult) -> bool:
-    """Whether a result's response follows in pieces: samples were played but its response
-    has channels without samples (rig_contract.chunks; one message holds every sample)."""
-    chans = result.response.channels
-    return int(result.samples_played) > 0 and bool(chans) and all(len(c.samples) == 0 for c in chans)
-
-
-def with_response(result: PlayoutResult, response: np.ndarray) -> PlayoutResult:
-    """``result`` with its response's samples (reassembled from pieces), for the record's hook."""
-    r = result.response
-    full = time_history_msg(response, sample_rate=r.sample_rate, names=channel_names(r),
-                            units=[str(c.unit) for c in r.channels], kind=int(r.kind), purpose=int(r.purpose),
-                            iteration=int(r.iteration), record_id=r.id, rig_name=r.rig_name, header=r.header)
-    return PlayoutResult(header=result.header, drive_id=result.drive_id, result=result.result, reason=result.reason,
-                         channel=result.channel, samples_played=result.samples_played, response=full)
-
-
-def _normalise(namespace: str) -> str:
-    ns = str(namespace or "").strip()
-    if not ns or ns == "/":
-        return ""
-    return "/" + ns.strip("/")

@@ -55,8 +55,8 @@ def chunk_rows(channels: int, chunk_bytes: Optional[int] = None) -> int:
 
 def chunk_messages(data: np.ndarray, *, sample_rate: float, names: Sequence[str], units: Sequence[str],
                    kind: str | int, purpose: str | int = "", iteration: int = -1, record_id: str = "",
-                   rig_name: str = "", header: Optional[Header] = None,
-                   chunk_bytes: Optional[int] = None) -> Iterator[TimeHistoryChunk]:
+                   rig_name: str = "", header: Optional[Header] = None, chunk_bytes: Optional[int] = None,
+                   deadline_s: float = 0.0, lease_s: float = 0.0) -> Iterator[TimeHistoryChunk]:
     """The pieces of a samples x channels record, made one at a time (the arguments of
     :func:`rig_contract.convert.time_history_msg`)."""
     data = np.asarray(data, dtype=np.float64)
@@ -67,7 +67,7 @@ def chunk_messages(data: np.ndarray, *, sample_rate: float, names: Sequence[str]
         a, b = i * rows, min(n, (i + 1) * rows)
         part = time_history_msg(data[a:b], sample_rate=sample_rate, names=names, units=units, kind=kind,
                                 purpose=purpose, iteration=iteration, record_id=record_id, rig_name=rig_name,
-                                header=header)
+                                header=header, deadline_s=deadline_s, lease_s=lease_s)
         yield TimeHistoryChunk(index=i, count=count, first_sample=a, total_samples=n, part=part)
 
 
@@ -105,6 +105,8 @@ class Assembled:
     units: list[str]
     header: Header
     data: np.ndarray        # samples x channels float64
+    deadline_s: float = 0.0  # a drive's deadline and lease, as its first piece gave them
+    lease_s: float = 0.0
 
     def message(self, with_samples: bool = True) -> Any:
         """The record as one rig_msgs/TimeHistory (without samples: names and units only)."""
@@ -112,10 +114,12 @@ class Assembled:
         if with_samples:
             return time_history_msg(self.data, sample_rate=self.sample_rate, names=self.names, units=self.units,
                                     kind=self.kind, purpose=self.purpose, iteration=self.iteration,
-                                    record_id=self.record_id, rig_name=self.rig_name, header=self.header)
+                                    record_id=self.record_id, rig_name=self.rig_name, header=self.header,
+                                    deadline_s=self.deadline_s, lease_s=self.lease_s)
         return TimeHistory(header=self.header, id=self.record_id, rig_name=self.rig_name, kind=self.kind,
                            purpose=self.purpose, iteration=self.iteration, sample_rate=self.sample_rate,
-                           channels=[Channel(name=n, unit=u) for n, u in zip(self.names, self.units)])
+                           channels=[Channel(name=n, unit=u) for n, u in zip(self.names, self.units)],
+                           deadline_s=self.deadline_s, lease_s=self.lease_s)
 
 
 class _Partial:
@@ -129,6 +133,7 @@ class _Partial:
         self.meta = (str(part.rig_name), int(part.kind), int(part.purpose), int(part.iteration),
                      float(part.sample_rate))
         self.header = part.header
+        self.times = (float(getattr(part, "deadline_s", 0.0)), float(getattr(part, "lease_s", 0.0)))
         self.data = np.empty((self.total, len(self.names)))
         self.starts: dict[int, tuple[int, int]] = {}
         self.rows = 0
@@ -202,7 +207,8 @@ class ChunkAssembler:
             raise ChunkError(f"record {rid!r}: its {p.count} pieces hold {p.rows} samples, not total_samples "
                              f"{p.total}")
         rig_name, kind, purpose, iteration, rate = p.meta
-        return Assembled(rid, rig_name, kind, purpose, iteration, rate, p.names, p.units, p.header, p.data)
+        return Assembled(rid, rig_name, kind, purpose, iteration, rate, p.names, p.units, p.header, p.data,
+                         *p.times)
 
     def missing(self, record_id: str) -> Optional[list[int]]:
         """The pieces of ``record_id`` not yet arrived (None: no piece of it arrived)."""

@@ -52,16 +52,18 @@ def channels_array(channels: Sequence[Any]) -> np.ndarray:
 
 def time_history_msg(data: np.ndarray, *, sample_rate: float, names: Sequence[str], units: Sequence[str],
                      kind: str | int, purpose: str | int = "", iteration: int = -1, record_id: str = "", rig_name: str = "",
-                     header: Optional[Header] = None) -> TimeHistory:
+                     header: Optional[Header] = None, deadline_s: float = 0.0, lease_s: float = 0.0) -> TimeHistory:
     """samples x channels -> ``rig_msgs/TimeHistory``; ``kind`` and ``purpose`` by name
     (:data:`.codes.KIND_CODES`, :data:`.codes.PURPOSE_CODES`; an empty purpose is unspecified)
     or by code.
-    ``rig_name``: for a drive, the rig it is addressed to; for a response, the rig that played it."""
+    ``rig_name``: for a drive, the rig it is addressed to; for a response, the rig that played it.
+    ``deadline_s``, ``lease_s``: a drive's deadline and lease (rig_msgs/TimeHistory; 0: none)."""
     kind_code = kind if isinstance(kind, int) else KIND_CODES[kind]
     purpose_code = purpose if isinstance(purpose, int) else PURPOSE_CODES[purpose or "unspecified"]
     return TimeHistory(header=header or Header(), id=str(record_id), rig_name=str(rig_name), kind=kind_code,
                        purpose=purpose_code, iteration=int(iteration),
-                       sample_rate=float(sample_rate), channels=channels_msg(names, units, data))
+                       sample_rate=float(sample_rate), channels=channels_msg(names, units, data),
+                       deadline_s=float(deadline_s), lease_s=float(lease_s))
 
 
 def time_history_array(msg: Any) -> np.ndarray:

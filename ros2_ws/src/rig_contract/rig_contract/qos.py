@@ -33,6 +33,7 @@ RESULT_TOPIC = "rig/playout_result"
 RESPONSE_CHUNKS_TOPIC = "rig/response_chunks"
 STREAM_TOPIC = "rig/force_stream"
 STATUS_TOPIC = "rig/status"
+LEASE_TOPIC = "rig/playout_lease"
 RESET_SERVICE = "rig/reset"
 ABORT_SERVICE = "rig/abort"
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -47,6 +48,7 @@ TOPIC_QOS: dict[str, QoSProfile] = {
     RESPONSE_CHUNKS_TOPIC: CHUNKS,
     STREAM_TOPIC: STREAM,
     STATUS_TOPIC: LATCHED,
+    LEASE_TOPIC: RELIABLE,
     DIAGNOSTICS_TOPIC: RELIABLE,
     TARGET_TOPIC: LATCHED,
     REPORT_TOPIC: RELIABLE,

@@ -22,3 +22,7 @@ uint32 playouts_completed    # since start
 float64 status_period        # s between two status messages (the heartbeat); a client may call the
                              # rig dead after three silent periods
 string kernel                # what computes the responses (an emulated rig's backend; a real rig: empty)
+string model                 # the rig's model or type (an emulated rig: its preset; a real rig: its type
+                             # or serial); a resumed campaign continues only on the rig it ran on
+string instance_id           # this run of the rig's controller, new at every start (rig_sim: a UUID);
+                             # a client that sees it change knows the rig restarted and resends its drive

@@ -22,3 +22,9 @@ uint8 purpose               # PURPOSE_*
 int32 iteration             # ILC iteration index k this record belongs to (-1 if none)
 float64 sample_rate         # Hz
 rig_msgs/Channel[] channels
+float64 deadline_s          # drives: the requester waits at most this long for the answer (all its retries
+                            # included); a rig neither starts nor goes on playing the drive once this long
+                            # has passed since it received it (it ramps down: RESULT_ABORTED). 0: none
+float64 lease_s             # drives: while it waits, the requester renews its lease on the drive on
+                            # rig/playout_lease (rig_msgs/PlayoutLease); a rig whose lease was not renewed
+                            # for this long ramps the drive down (RESULT_ABORTED). 0: no lease

@@ -27,6 +27,9 @@ class DriveRequest:
     samples: Sequence[np.ndarray]      #: one 1-D array per channel
     purpose: int = 0                   #: passed through to the answer
     iteration: int = -1                #: passed through to the answer
+    deadline_s: float = 0.0            #: not started nor played on this long after ``received`` (0: none)
+    lease_s: float = 0.0               #: ramped down when its requester's lease lapses this long (0: no lease)
+    received: float = 0.0              #: time.monotonic() when it arrived (0: when it is handled)
 
     @classmethod
     def from_array(cls, drive_id: str, data: np.ndarray, *, rig_name: str, sample_rate: float,

@@ -10,8 +10,10 @@ QoS from :mod:`rig_contract.qos`):
                                                    its PlayoutResult (whose response then has no
                                                    samples) when someone subscribes to them
   rig/force_stream   (pub) rig_msgs/ForceBlock     response blocks while playing
-  rig/status         (pub) rig_msgs/RigStatus      state, channels, limits (latched; every
-                                                   status_period_s and on every change)
+  rig/status         (pub) rig_msgs/RigStatus      state, channels, limits, model, instance id
+                                                   (latched; every status_period_s and on every change)
+  rig/playout_lease  (sub) rig_msgs/PlayoutLease   the requester of a drive still waits for it
+                                                   (a drive whose lease lapses is ramped down)
   /diagnostics       (pub) diagnostic_msgs/DiagnosticArray (KeyValue "kernel": the backend)
   rig/reset          (srv) std_srvs/Trigger        clear an interlock trip (or a fault)
   rig/abort          (srv) std_srvs/Trigger        abort the playout in flight (ramp to zero)
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import uuid
 from typing import Any, Optional, Sequence
 
 import rclpy
@@ -38,7 +41,7 @@ from rig_contract import qos, rosargs
 from rig_contract.chunks import Assembled, ChunkAssembler, ChunkError, chunk_messages, needs_chunks, publish_chunks
 from rig_contract.codes import PURPOSE_NAMES, RESULT_CODES, STATE_CODES
 from rig_contract.convert import channels_msg, samples_array, time_history_msg
-from rig_msgs.msg import ForceBlock, PlayoutResult, RigStatus, TimeHistory, TimeHistoryChunk
+from rig_msgs.msg import ForceBlock, PlayoutLease, PlayoutResult, RigStatus, TimeHistory, TimeHistoryChunk
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
@@ -55,6 +58,12 @@ SHUTDOWN_ACK_S: float = 2.0
 
 #: a large drive none of whose pieces arrived for this long is discarded, s
 CHUNK_IDLE_S = 30.0
+
+
+def stall_limit(status_period_s: float) -> float:
+    """How long this process may stall before a drive in flight is stale, s: past three status periods
+    (the client's dead verdict, at least 1 s) by a second."""
+    return max(3.0 * float(status_period_s), 1.0) + 1.0
 
 _LEVELS = {"idle": DiagnosticStatus.OK, "playing": DiagnosticStatus.OK, "tripped": DiagnosticStatus.ERROR,
            "fault": DiagnosticStatus.ERROR}
@@ -95,7 +104,9 @@ class RigSimNode(Node):
         self.controller = PlayoutController(
             model, self.rig_name, block_size=self.settings.block_size,
             real_time_factor=self.settings.real_time_factor, abort_ramp_s=self.settings.abort_ramp_s,
-            on_block=self._on_block, on_state=self._on_state, logger=self.get_logger())
+            on_block=self._on_block, on_state=self._on_state, logger=self.get_logger(),
+            stall_limit_s=stall_limit(self.settings.status_period_s))
+        self.instance_id = uuid.uuid4().hex          # new at every start: a client sees a restart
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub_result = self.create_publisher(PlayoutResult, qos.RESULT_TOPIC, qos.RESULTS)
         self.pub_stream = self.create_publisher(ForceBlock, qos.STREAM_TOPIC, qos.STREAM)
@@ -103,6 +114,7 @@ class RigSimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC, qos.RELIABLE)
         self.worker = PlayoutWorker(self.controller, self._publish_outcome)
         self.sub_drive = self.create_subscription(TimeHistory, qos.DRIVE_TOPIC, self._on_drive, qos.RELIABLE)
+        self.sub_lease = self.create_subscription(PlayoutLease, qos.LEASE_TOPIC, self._on_lease, qos.RELIABLE)
         self.assembler = ChunkAssembler()
         self.sub_chunks = self.create_subscription(TimeHistoryChunk, qos.DRIVE_CHUNKS_TOPIC, self._on_drive_chunk,
                                                    qos.CHUNKS)
@@ -115,7 +127,7 @@ class RigSimNode(Node):
         self.get_logger().info(
             f"rig {self.rig_name!r} ready: model {model.name!r}, kernel {self.backend}; drives "
             f"{model.drive_channels}, responses {model.response_channels} at {model.sample_rate:g} Hz; "
-            f"real_time_factor {self.settings.real_time_factor:g}")
+            f"real_time_factor {self.settings.real_time_factor:g}; instance {self.instance_id}")
 
     def _make_model(self, model: Optional[RigModel]) -> RigModel:
         """The ``rig`` parameter's model (unless one is given), with the limit parameters applied."""
@@ -154,7 +166,8 @@ class RigSimNode(Node):
                          response_units=m.response_units, drive_limits=[float(v) for v in m.drive_limits],
                          response_limits=[float(v) for v in m.response_limits],
                          playouts_completed=int(st.playouts_completed),
-                         status_period=float(self.settings.status_period_s), kernel=str(self.backend))
+                         status_period=float(self.settings.status_period_s), kernel=str(self.backend),
+                         model=str(m.name), instance_id=self.instance_id)
 
     def _publish_status(self, st: Optional[RigState] = None) -> None:
         with self._status_lock:
@@ -200,8 +213,13 @@ class RigSimNode(Node):
         req = DriveRequest(drive_id=msg.id, rig_name=msg.rig_name, sample_rate=float(msg.sample_rate),
                            channels=[c.name for c in msg.channels], units=[c.unit for c in msg.channels],
                            samples=[samples_array(c.samples) for c in msg.channels], purpose=int(msg.purpose),
-                           iteration=int(msg.iteration))
+                           iteration=int(msg.iteration), deadline_s=float(msg.deadline_s),
+                           lease_s=float(msg.lease_s), received=self.controller.receipt_time())
         self._queue(req)
+
+    def _on_lease(self, msg: PlayoutLease) -> None:
+        if msg.rig_name == self.rig_name:
+            self.controller.renew(str(msg.drive_id), float(msg.elapsed_s))
 
     def _on_drive_chunk(self, msg: TimeHistoryChunk) -> None:
         """A piece of a large drive; the drive is queued like :meth:`_on_drive`'s once complete."""
@@ -214,7 +232,7 @@ class RigSimNode(Node):
             self.get_logger().warning(f"drive {rid!r}: discarded incomplete (a newer large drive arrived)")
         self.assembler.dropped.clear()
         if whole is not None:
-            self._queue(drive_request(whole))
+            self._queue(drive_request(whole, self.controller.receipt_time()))
 
     def _answer_bad_pieces(self, msg: TimeHistoryChunk, why: str) -> None:
         """A drive whose pieces contradict each other: answered REJECTED (if it is this rig's)."""
@@ -302,13 +320,15 @@ class RigSimNode(Node):
         super().destroy_node()
 
 
-def drive_request(whole: Assembled) -> DriveRequest:
+def drive_request(whole: Assembled, received: float = 0.0) -> DriveRequest:
     """A drive reassembled from its pieces as the controller's request.
 
     Parameters
     ----------
     whole : Assembled
         The reassembled drive.
+    received : float
+        When it was complete (time.monotonic(); 0: when it is handled).
 
     Returns
     -------
@@ -318,7 +338,8 @@ def drive_request(whole: Assembled) -> DriveRequest:
     return DriveRequest(drive_id=whole.record_id, rig_name=whole.rig_name, sample_rate=whole.sample_rate,
                         channels=whole.names, units=whole.units,
                         samples=[whole.data[:, i] for i in range(whole.data.shape[1])],
-                        purpose=int(whole.purpose), iteration=int(whole.iteration))
+                        purpose=int(whole.purpose), iteration=int(whole.iteration),
+                        deadline_s=float(whole.deadline_s), lease_s=float(whole.lease_s), received=received)
 
 
 def command_line_problem(argv: list[str]) -> Optional[str]:

@@ -14,7 +14,10 @@ State machine, drive validation, retry cache, interlocks, abort and real-time pa
   channel and reason; drives are rejected until :meth:`PlayoutController.reset`;
 * :meth:`PlayoutController.abort` stops the playout in flight: the drive ramps to zero over a
   short cosine (simulated, so the specimen is unloaded gently) and the answer is ABORTED
-  with the samples played.
+  with the samples played;
+* a stale drive (:mod:`.staleness`: past its deadline, its requester's lease lapsed or revoked,
+  or this process stalled) is not started (REJECTED) and not finished: it ramps down like an
+  abort (ABORTED, the reason saying why).
 
 The playout is simulated in blocks of ``block_size`` samples; between blocks the abort flag
 is checked, and with ``real_time_factor`` > 0 each block is released (``on_block``) when its
@@ -34,6 +37,7 @@ import numpy as np
 
 from .core.base import InterlockTrip, Playout, RigModel
 from .drives import BlockEvent, DriveRequest, Outcome, RigState, validate_drive
+from .staleness import LeaseBook, StallWatch, stale_reason
 
 __all__ = ["IDLE", "PLAYING", "TRIPPED", "FAULT", "COMPLETED", "REJECTED", "ABORTED", "DriveRequest",
            "Outcome", "RigState", "BlockEvent", "PlayoutController", "PlayoutWorker", "validate_drive"]
@@ -72,12 +76,15 @@ class PlayoutController:
         Called with a :class:`RigState` on every state change.
     logger : object, optional
         Has ``info``, ``warning`` and ``error`` (an rclpy or a :mod:`logging` logger).
+    stall_limit_s : float
+        A stall of this process longer than this makes the drive in flight stale (0: not watched).
     """
 
     def __init__(self, model: RigModel, rig_name: str, *, block_size: int = 128, real_time_factor: float = 0.0,
                  abort_ramp_s: float = 0.25, cache_size: int = 8, cache_bytes: int = CACHE_BYTES,
                  on_block: Optional[Callable[[BlockEvent], None]] = None,
-                 on_state: Optional[Callable[[RigState], None]] = None, logger: Any = None) -> None:
+                 on_state: Optional[Callable[[RigState], None]] = None, logger: Any = None,
+                 stall_limit_s: float = 0.0) -> None:
         if block_size < 1 or real_time_factor < 0 or abort_ramp_s < 0 or cache_size < 0:
             raise ValueError("block_size >= 1, real_time_factor >= 0, abort_ramp_s >= 0 and cache_size >= 0")
         self.model = model
@@ -97,6 +104,8 @@ class PlayoutController:
         self._abort_reason = ""
         self._hurry = threading.Event()
         self._current: Optional[Playout] = None
+        self.leases = LeaseBook()
+        self.watch: Optional[StallWatch] = StallWatch(stall_limit_s) if stall_limit_s > 0 else None
 
     # -- state ---------------------------------------------------------------------------
     def snapshot(self) -> RigState:
@@ -167,6 +176,17 @@ class PlayoutController:
         """Shutting down: abort the playout in flight and stop pacing it in real time."""
         self._hurry.set()
         self.abort("aborted: rig shutting down")
+        if self.watch is not None:
+            self.watch.close()
+
+    def renew(self, drive_id: str, elapsed_s: float) -> None:
+        """A lease on a drive from its requester (rig/playout_lease): its seconds since it sent the
+        drive, or < 0 when it gave the drive up."""
+        self.leases.renew(drive_id, elapsed_s)
+
+    def receipt_time(self) -> float:
+        """The time to take a drive arriving now as received at (earlier right after a stall)."""
+        return self.watch.receipt_time() if self.watch is not None else time.monotonic()
 
     # -- drives --------------------------------------------------------------------------
     def addressed(self, req: DriveRequest) -> bool:
@@ -219,6 +239,9 @@ class PlayoutController:
         drive, why = validate_drive(req, self.model)
         if drive is None:
             return self._rejected(req, why)
+        stale = stale_reason(req, self.leases, self.watch)
+        if stale:
+            return self._rejected(req, f"not played: {stale}")
         outcome = self._play(req, drive)
         if outcome.result != REJECTED:
             self._cache[req.drive_id] = outcome
@@ -246,6 +269,7 @@ class PlayoutController:
             self._abort.clear()
             self._current = playout
         self._set(state=PLAYING, reason="", channel="", drive_id=req.drive_id, progress=0.0)
+        self.log.info(f"playing drive {req.drive_id!r}: {drive.shape[0]} samples")
         try:
             self._run(req, playout)
         except InterlockTrip as trip:
@@ -275,6 +299,12 @@ class PlayoutController:
         """The block loop: abort check, simulate, pace, stream."""
         t0 = time.monotonic()
         while not playout.done:
+            if playout.ramp_start is None and not self._abort.is_set():
+                stale = stale_reason(req, self.leases, self.watch)
+                if stale:
+                    with self._lock:
+                        self._abort_reason = f"aborted: {stale}"
+                        self._abort.set()
             if self._abort.is_set() and playout.ramp_start is None:
                 playout.ramp_down(self.abort_ramp_samples)
                 if playout.done:

@@ -52,7 +52,8 @@ def _stamp(prefix: CdrPrefix, stamp_ns: int, frame_id: str) -> None:
 
 def time_history(*, stamp_ns: int, record_id: str, rig_name: str, kind: int, purpose: int, iteration: int,
                  sample_rate: float, names: Sequence[str], units: Sequence[str], data: np.ndarray,
-                 frame_id: str = "", precision: Any = None) -> tuple[int, Iterator[bytes | memoryview]]:
+                 frame_id: str = "", precision: Any = None, deadline_s: float = 0.0,
+                 lease_s: float = 0.0) -> tuple[int, Iterator[bytes | memoryview]]:
     """``(size, buffers)`` of a ``rig_msgs/TimeHistory`` holding ``data`` (samples x channels).
 
     The buffers are made as they are consumed: channel ``i`` is rounded to ``precision``
@@ -82,7 +83,10 @@ def time_history(*, stamp_ns: int, record_id: str, rig_name: str, kind: int, pur
             p.align(8)
         parts.append(bytes(p.buf))
         offset = p.offset + 8 * n
-    size = len(ENCAPSULATION) + offset
+    tail = CdrPrefix(offset)              # the drive's deadline and lease (after the channels)
+    tail.put("d", float(deadline_s))
+    tail.put("d", float(lease_s))
+    size = len(ENCAPSULATION) + tail.offset
 
     def buffers() -> Iterator[bytes | memoryview]:
         yield ENCAPSULATION + bytes(head.buf)
@@ -91,6 +95,7 @@ def time_history(*, stamp_ns: int, record_id: str, rig_name: str, kind: int, pur
             if n:
                 col = data[:, i] if precision is None else data[:, i].astype(precision)
                 yield memoryview(np.ascontiguousarray(col, dtype="<f8")).cast("B")
+        yield bytes(tail.buf)
 
     return size, buffers()
 

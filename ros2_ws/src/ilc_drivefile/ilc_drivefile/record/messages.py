@@ -68,4 +68,5 @@ def without_samples(msg: Any) -> Any:
     assert isinstance(msg, TimeHistory)
     return TimeHistory(header=msg.header, id=msg.id, rig_name=msg.rig_name, kind=msg.kind, purpose=msg.purpose,
                        iteration=msg.iteration, sample_rate=msg.sample_rate,
-                       channels=[Channel(name=c.name, unit=c.unit) for c in msg.channels])
+                       channels=[Channel(name=c.name, unit=c.unit) for c in msg.channels],
+                       deadline_s=msg.deadline_s, lease_s=msg.lease_s)
