@@ -15,8 +15,8 @@ from .core.atomic import OutputError
 from .core.campaign import CampaignResult, CampaignState, IterationRecord, Observer
 from .core.frf import FrfEstimate
 from .core.frf_file import FrfFile, encode_frf
+from .core.campaign.checkpoint import save_state
 from .core.campaign.driveends import zero_ends
-from .core.campaign.state import save_state
 from .core.records import TimeHistory
 from .parameters import IterateSettings
 from .report import write_report

@@ -255,7 +255,7 @@ def settings_from_values(values: dict[str, Any]) -> IterateSettings:
     qnilc = QNILC_PRESETS[v["variant"]]
     try:
         config = CampaignConfig(
-            method=v["method"], gain=v["gain"], qnilc=replace(qnilc, step=v["step"]),
+            method=v["method"], gain=v["gain"], qnilc=replace(qnilc, schedule=replace(qnilc.schedule, step=v["step"])),
             max_iterations=v["max_iterations"], tolerance_pct=v["tolerance_pct"], initial_level=v["initial_level"],
             band=(v["band_low_hz"], v["band_high_hz"]), identification_s=v["identification_s"],
             identification_level=v["identification_level"], nfft=v["nfft"], seed=v["seed"],

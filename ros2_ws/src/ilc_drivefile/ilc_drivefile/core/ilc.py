@@ -39,10 +39,21 @@ def apply_lines(lines: np.ndarray, x: np.ndarray, band_scale: Optional[BandScale
     line, scale per band x channel): X is scaled by it band by band first (in place, on the
     band's contiguous lines; lines outside every band as they are).
     """
-    spec = inband_spectrum(x, lines.shape[0], dtype=_work_dtype(lines))
+    return apply_to_spectrum(lines, inband_spectrum(x, lines.shape[0], dtype=_work_dtype(lines)), x.shape[0],
+                             band_scale)
+
+
+def apply_to_spectrum(lines: np.ndarray, spectrum: np.ndarray, num_samples: int,
+                      band_scale: Optional[BandScale] = None) -> np.ndarray:
+    """:func:`apply_lines` for a record given by its spectrum on the first L lines (L, M), at
+    the precision of ``lines``; ``spectrum`` is not changed."""
+    spec = np.asarray(spectrum)[:lines.shape[0]]
     if band_scale is not None:
+        spec = np.array(spec, dtype=_work_dtype(lines))         # scaled below: a copy
         scale_bands(spec, *band_scale)
-    return record_from_lines(line_matvec(lines, spec), x.shape[0])
+    else:
+        spec = spec.astype(_work_dtype(lines), copy=False)
+    return record_from_lines(line_matvec(lines, spec), num_samples)
 
 
 def scale_bands(spectrum: np.ndarray, band_index: np.ndarray, scale: np.ndarray) -> None:

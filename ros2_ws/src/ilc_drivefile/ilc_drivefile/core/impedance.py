@@ -13,8 +13,8 @@ from typing import Optional
 import numpy as np
 
 from .frf import FrfEstimate, impedance, interpolate_lines
-from .ilc import BandScale, active_lines, apply_lines, broyden_lines
-from .spectra import MEMO, inband_spectrum
+from .ilc import BandScale, active_lines, apply_lines, apply_to_spectrum, broyden_lines
+from .spectra import inband_spectrum
 
 
 class Impedance:
@@ -67,16 +67,23 @@ class Impedance:
             raise ValueError(f"record of {x.shape[0]} samples for an impedance of {self.num_samples}")
         return apply_lines(self.lines, x, band_scale)
 
+    def apply_spectrum(self, spectrum: np.ndarray, band_scale: Optional[BandScale] = None) -> np.ndarray:
+        """Z x for a record given by its spectrum on (at least) the stored lines (lines x M)."""
+        return apply_to_spectrum(self.lines, spectrum, self.num_samples, band_scale)
+
     def broyden_update(self, drive_step: np.ndarray, response_step: np.ndarray, *,
                        min_relative_energy: float = 1e-4, min_cosine: float = 1e-3,
-                       max_relative_correction: float = np.inf) -> np.ndarray:
+                       max_relative_correction: float = np.inf,
+                       response_lines: Optional[np.ndarray] = None) -> np.ndarray:
         """Eq 19 in place with s = FFT(drive_step), dy = FFT(response_step); returns the updated lines' mask.
 
+        ``response_lines``: dy's spectrum on the stored lines when the caller has it already.
         See :func:`ilc_drivefile.core.ilc.broyden_lines` for the lines skipped.
         """
         n, dt = self.lines.shape[0], self.lines.dtype.type
         s = inband_spectrum(drive_step, n, dt)
-        dy = inband_spectrum(response_step, n, dt, memo=MEMO, consume=True)   # the gains of this step took it
+        dy = (inband_spectrum(response_step, n, dt) if response_lines is None
+              else np.asarray(response_lines)[:n].astype(dt, copy=False))
         return broyden_lines(self.lines, s, dy, min_relative_energy=min_relative_energy, min_cosine=min_cosine,
                              max_relative_correction=max_relative_correction, active=self.active)
 

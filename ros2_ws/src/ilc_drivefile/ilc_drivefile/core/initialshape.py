@@ -11,7 +11,8 @@ the pair, eq 20 with alpha in C). What a gain per band leaves is the **shape err
 
 — the rig's answer at 10 % that no band gain explains: the model's error line by line and
 between the channels (on the full vehicle, how the rear longitudinal forces answer the
-vertical drives). The first step adds a share of Z e_s (``QnilcOptions.initial_shape``).
+vertical drives). The first step adds a share of Z e_s (``InitialShapeOptions.share``,
+:mod:`.campaign.shapers.initialshape`).
 
 Two guards. The transducer noise in y0 is multiplied by 1 / lambda, so every band and channel
 of e_s is weighted by max(0, 1 - N / S), S its power there and N the noise power of y0 / lambda

@@ -2,32 +2,45 @@
 
 The data flow of one campaign, module by module:
 
-* :mod:`.config` — :class:`CampaignConfig` (the defaults are ``iterate``'s: QNILC ``complex-band``),
-  :class:`QnilcOptions` and the named :data:`QNILC_PRESETS`;
+* :mod:`.checks` — the one-line :class:`CampaignError` and the value checks every option uses;
+* :mod:`.config` — :class:`CampaignConfig` (the defaults are ``iterate``'s: QNILC ``complex-band``);
+* :mod:`.qnilcoptions` — :class:`QnilcOptions`, a QNILC method as its parts' options, checked together;
+* :mod:`.presets` — the named methods :data:`QNILC_PRESETS` (``variant:=``);
 * :mod:`.context` — the fixed frame: target with lead-in/out, drive taper, channel weights;
 * :mod:`.identify` — white-pink noise, H1 estimate, the record impedance (public: ``identify``);
 * :mod:`.strategy` — the update-strategy interface and the classical update (eq 3);
-* :mod:`.qnilc` — the QNILC update (eqs 19, 22-26) with its gain modes and estimating policies;
-* :mod:`.localgain` — hindsight gains per time window, applied to the error before Z (``local``);
-* :mod:`.secant` — the multisecant step over the recent playouts (``secant``);
+* :mod:`.qnilc` — the QNILC update (eqs 19, 22-26): one step as a pipeline of parts;
+* :mod:`.pair` — what the parts of one step share: the played pair and its spectra;
+* :mod:`.stepmemory` — what the step carries between playouts;
+* :mod:`.shapers` — the error shapers (contact windows, window, channel and band channel gains,
+  the first step's shape correction, the nonlinearity gate);
+* :mod:`.gainrules` — the step gain rule (one real gain, or a complex gain per band);
+* :mod:`.safeguard` — rejecting a step that increased the error, replay and backtracking;
+* :mod:`.limits` — keeping every drive inside the rig's limits;
 * :mod:`.signoff` — the sign-off criteria (per-channel tolerance, damage and peak ratio bands);
 * :mod:`.state` — the one explicit campaign state and its checkpoint file;
 * :mod:`.playouts` — playing a drive on a rig and checking the response;
 * :mod:`.results` — playouts, iteration records, the result and the observer hooks;
 * :mod:`.runner` — :func:`run_campaign`, the loop.
 """
-from .config import (DEFAULT_PRESET, METHODS, QNILC_PRESETS, CampaignConfig, CampaignError, Estimating, GainMode,
-                     QnilcOptions, StepMode)
+from .checks import CampaignError
+from .config import CampaignConfig, METHODS
+from .gainrules import BandGainOptions, GlobalGainOptions
+from .presets import DEFAULT_PRESET, QNILC_PRESETS
+from .qnilcoptions import Estimating, ModelOptions, QnilcOptions, ScheduleOptions, StepMode
+from .safeguard import SafeguardOptions
 from .identify import campaign_impedance, identify
 from .playouts import Rig, RigFailure
 from .results import PURPOSES, CampaignResult, Failure, IterationRecord, Observer, Observers, Playout, playouts_total
 from .runner import CampaignRunner, run_campaign
 from .signoff import SignOff, SignOffError
-from .state import CampaignState, load_state, save_state
+from .checkpoint import load_state, save_state
+from .state import CampaignState
 
 __all__ = [
-    "DEFAULT_PRESET", "METHODS", "QNILC_PRESETS", "CampaignConfig", "CampaignError", "Estimating", "GainMode",
-    "QnilcOptions", "StepMode", "campaign_impedance", "identify", "Rig", "RigFailure", "PURPOSES",
+    "DEFAULT_PRESET", "METHODS", "QNILC_PRESETS", "CampaignConfig", "CampaignError", "Estimating",
+    "QnilcOptions", "StepMode", "ScheduleOptions", "ModelOptions", "GlobalGainOptions", "BandGainOptions",
+    "SafeguardOptions", "campaign_impedance", "identify", "Rig", "RigFailure", "PURPOSES",
     "CampaignResult", "CampaignRunner", "Failure", "IterationRecord", "Observer", "Observers", "Playout",
     "playouts_total", "run_campaign", "CampaignState", "load_state", "save_state", "SignOff", "SignOffError",
 ]

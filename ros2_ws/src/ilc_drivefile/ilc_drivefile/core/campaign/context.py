@@ -8,14 +8,21 @@ inner product (eq 39 is relative per channel).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Optional, Protocol
 
 import numpy as np
 
 from ..signals import cosine_taper, relative_rms_error_pct, sum_squared_difference
 from ..ilc import TrackingError
-from ..spectra import MEMO, MEMO_MIN_SIZE, inband_spectrum
-from .config import CampaignConfig, CampaignError
+from ..spectra import inband_spectrum
+from .checks import CampaignError
+
+
+class FrameSettings(Protocol):
+    """What the frame takes from the campaign's configuration (a ``CampaignConfig``)."""
+
+    lead_s: float
+    initial_level: float
 
 
 @dataclass(frozen=True)
@@ -27,7 +34,7 @@ class CampaignContext:
     campaign holds one copy of a 177 MB target (24 x 30 min at 512 Hz), not two.
     """
 
-    config: CampaignConfig
+    initial_level: float      # the initial drive's level (u0 = level Z r)
     sample_rate: float
     target: np.ndarray        # the target section, samples x response channels
     lead: int                 # lead-in (= lead-out) samples
@@ -49,18 +56,14 @@ class CampaignContext:
         """The target with lead-in and lead-out of zeros (the played length); a new array on every call."""
         out = np.zeros((self.num_samples, self.target.shape[1]))
         out[self.section] = self.target
-        spectrum: Optional[np.ndarray] = self._held.get("spectrum")
-        if spectrum is not None:
-            MEMO.put(out, spectrum)          # its transforms cost a look-up (see hold_target_spectrum)
         return out
 
     def hold_target_spectrum(self, lines: int) -> None:
-        """Keep the played-length target's spectrum on its first ``lines`` lines, so every
-        :attr:`target_ext` made meanwhile is transformed by a look-up (u0 = level Z r and the
-        first QNILC step use it three times); :meth:`release_target_spectrum` drops it."""
+        """Keep the played-length target's spectrum on its first ``lines`` lines while the initial
+        drive and the first QNILC step are made (u0 = level Z r, the first gains and the first step
+        use it); :meth:`target_lines` answers from it until :meth:`release_target_spectrum`."""
         self._held.pop("spectrum", None)
-        if self.num_samples * self.target.shape[1] >= MEMO_MIN_SIZE:     # small records: not worth it
-            self._held["spectrum"] = inband_spectrum(self.target_ext, lines)
+        self._held["spectrum"] = inband_spectrum(self.target_ext, lines)
 
     def target_lines(self, lines: int) -> np.ndarray:
         """The played-length target's spectrum on its first ``lines`` lines (lines x channels),
@@ -105,7 +108,7 @@ class CampaignContext:
         return relative_rms_error_pct(self.target, response[self.section])
 
 
-def make_context(target: np.ndarray, config: CampaignConfig, sample_rate: float) -> CampaignContext:
+def make_context(target: np.ndarray, config: FrameSettings, sample_rate: float) -> CampaignContext:
     """Check the target (samples x channels, finite, no all-zero channel) and build the frame."""
     fs = float(sample_rate)
     if not (np.isfinite(fs) and fs > 0):
@@ -126,4 +129,4 @@ def make_context(target: np.ndarray, config: CampaignConfig, sample_rate: float)
         edge = cosine_taper(2 * lead, lead)[:lead]
         taper[:lead] = edge
         taper[n - lead:] = edge[::-1]
-    return CampaignContext(config=config, sample_rate=fs, target=target, lead=lead, taper=taper, weights=1.0 / rms)
+    return CampaignContext(initial_level=float(config.initial_level), sample_rate=fs, target=target, lead=lead, taper=taper, weights=1.0 / rms)

@@ -1,35 +1,23 @@
-"""QNILC (paper section IV) as an update strategy: estimating playout, optimal gain, Broyden.
+"""QNILC (paper section IV) as an update strategy: one step as a short pipeline of parts.
 
-One step from the accepted iteration (u_k, y_k):
+From the accepted iteration (u_k, y_k) a step runs through the parts of its
+:class:`~.qnilcoptions.QnilcOptions`, in this order:
 
-1. direction d = Z_k e_k (eqs 13-14), tapered at the record ends;
-2. gains: from an estimating playout u_k + lambda d (eqs 22-26), or without one — the
-   initial 10 % playout as first estimate (``initial_estimate``; shrunk towards the model's
-   gain 1 by ``initial_trust``, at most ``initial_overshoot`` times the pair's; with
-   ``initial_shape`` the first step also corrects a share of the initial playout's shape error,
-   :mod:`~ilc_drivefile.core.initialshape`) and afterwards the gain the last step measured in
-   hindsight (``estimating`` adaptive/hindsight);
-3. the step u_{k+1} = u_k + alpha d is played; with the ``safeguard`` a step that increases
-   the total error is rejected (counted ``rejected``), Z learns from it (with ``broyden``), and it is replayed
-   with the gain the rejected playout itself measured (at most three plays); with
-   ``backtrack`` a further rejection halves the step along the same direction (with complex
-   gains and ``fallback_gain``: first the classical step ``fallback_gain`` x Z e, then its
-   halves), and only a step halved ``max_halvings`` times that still increases the error
-   ends the campaign ("no descent");
-4. Broyden's update of Z with s = u_{k+1} - u_k, dy = y_{k+1} - y_k (eq 19), where
-   ``broyden`` is set (every preset but the default ``complex-band``);
-5. with ``contact_scaling`` (the default): in the windows where the accepted step's response
-   change was far above what it was predicted to change (a stiff stop in contact,
-   :mod:`.contact`) the next step's error is scaled down before its d = Z e (item 1);
-6. with ``window_gains`` (the default), on a rig whose first step showed it nonlinear: the
-   next step's error is scaled per channel and window by where the accepted step overshot
-   or fell short (:mod:`.windowgain`), also before Z; with ``channel_gains`` (the default)
-   also per channel by its own hindsight gain relative to the pooled one where the last two
-   pairs agree on its side of 1.
+1. **shapers** scale the error e_k = r - y_k before Z (:mod:`.shapers`, in the method's order);
+2. **direction** d = Z_k e (eqs 13-14), tapered at the record ends;
+3. **gains** (:mod:`.gainrules`): measured by an estimating playout u_k + lambda d (eqs 22-26),
+   or (``schedule``) the gains the last step measured in hindsight; the first step's from the
+   initial 10 % playout, a step from rest along Z r (planned in :meth:`QnilcStrategy.start`,
+   where shapers may add to it);
+4. the step u_{k+1} = u_k + alpha d is played; **safeguard** (:mod:`.safeguard`): a step that
+   increased the total error is rejected and replayed or backtracked;
+5. **learn**: Broyden's update of Z from the played pair (``model``, eq 19), the next gains in
+   hindsight, and every shaper from the accepted pair.
 
-The gain modes (one gain, per band, per channel) are the :class:`GainRule` below; ``local``
-(a gain per time window, applied to the error before Z) is :class:`~.localgain.LocalGainRule`;
-items 5 and 6 are :class:`~.errorscale.ErrorScaling`.
+Everything a step carries between playouts is in the state's memory: the step's own slot
+(:class:`~.stepmemory.StepMemory`) and one slot per shaper, so a campaign can be checkpointed
+after any playout and continued exactly. The spectra of a played pair are made once, by the
+:class:`~.pair.Pair` every part of that step shares.
 """
 from __future__ import annotations
 
@@ -37,355 +25,175 @@ from typing import Optional
 
 import numpy as np
 
-from ..ilc import RecordDifference, line_matvec, search_direction
-from ..initialshape import noise_power_per_line, shape_error_lines
-from ..spectra import MEMO, inband_spectrum, line_power, record_from_lines
-from ..stepgains import apply_gains, band_lines, gains_from_pair, trusted_gains
-from .config import Estimating, GainMode, QnilcOptions, StepMode
+from ..ilc import RecordDifference
+from ..stepgains import clip_gains, positive
 from .context import CampaignContext
-from .errorscale import ErrorScaling
-from .localgain import LocalGainRule
+from .gainrules import make_gain_rule
+from .pair import FirstStep, Pair, ShapedError
+from .qnilcoptions import Estimating, QnilcOptions, StepMode
+from .safeguard import Safeguard
+from .shapers import SHAPERS
 from .state import CampaignState
+from .stepmemory import StepMemory
 from .strategy import Outcome, PlayoutRequest, scaled_request
-
-MAX_PLAYS_PER_STEP = 3
-
-
-def clip_gains(gains: np.ndarray, max_gain: float) -> np.ndarray:
-    """Gains clipped to [0, max_gain]; a complex gain to |alpha| <= max_gain and Re alpha >= 0
-    (a gain that would turn the step backwards is no descent)."""
-    if not np.iscomplexobj(gains):
-        return np.clip(gains, 0.0, max_gain)
-    mag = np.abs(gains)
-    g = np.where(mag > max_gain, gains * max_gain / np.maximum(mag, 1e-300), gains)
-    return np.where(g.real > 0, g, 0.0)
-
-
-def positive(gains: np.ndarray) -> np.ndarray:
-    """Where a (real or complex) gain steps forwards."""
-    return np.real(gains) > 0
-
-
-class GainRule:
-    """Measuring gains along a played direction (eq 26, generalised) and applying them (eq 14)."""
-
-    def __init__(self, mode: GainMode, ctx: CampaignContext, bands: tuple[float, ...], max_gain: float,
-                 complex_gain: bool = False) -> None:
-        self.mode = GainMode(mode)
-        self.complex_gain = bool(complex_gain) and self.mode in (GainMode.GLOBAL, GainMode.BAND)
-        self.band_index = (band_lines(ctx.num_samples, ctx.sample_rate, list(bands))
-                           if self.mode is GainMode.BAND else None)
-        self.weights = ctx.weights
-        self.max_gain = float(max_gain)
-
-    def measure(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float = 1.0,
-                max_ratio: float = np.inf) -> np.ndarray:
-        """Gains along a direction from the response change ``increment`` that ``played`` x d caused,
-        shrunk towards 1 by ``trust`` (:func:`~ilc_drivefile.core.stepgains.trusted_gains`), then clipped."""
-        return self.measure_with_coherence(error, increment, played, trust, max_ratio)[0]
-
-    def measure_with_coherence(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
-                               trust: float = 1.0, max_ratio: float = np.inf,
-                               error_lines: Optional[list] = None,
-                               band_channel_sums: Optional[list] = None) -> tuple[np.ndarray, np.ndarray | None]:
-        """:meth:`measure` and, for complex gains, each band's squared coherence rho_b of the
-        response change with the error (``gains_from_pair(..., return_coherence=True)``); None
-        for real gains. ``error_lines``, ``band_channel_sums``: see
-        :func:`~ilc_drivefile.core.stepgains.gains_from_pair` (the second filled only with band gains)."""
-        g, rho = self._measured(error, increment, played, error_lines, band_channel_sums)
-        return clip_gains(trusted_gains(g, trust, max_ratio), self.max_gain), rho
-
-    def measure_trusted(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray, trust: float,
-                        max_ratio: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
-        """From one measurement of the pair: :meth:`measure` with ``trust`` and as measured (trust 1)."""
-        g = self._measured(error, increment, played)[0]
-        return (clip_gains(trusted_gains(g, trust, max_ratio), self.max_gain),
-                clip_gains(trusted_gains(g, 1.0), self.max_gain))
-
-    def _measured(self, error: np.ndarray, increment: np.ndarray, played: np.ndarray,
-                  error_lines: Optional[list] = None,
-                  band_channel_sums: Optional[list] = None) -> tuple[np.ndarray, np.ndarray | None]:
-        """The gains of eq 26 on the pair as measured (unclipped, no NaN) and the coherence."""
-        out = gains_from_pair(error, increment, played, self.weights, mode=self.mode.value, band_index=self.band_index,
-                              complex_gain=self.complex_gain, return_coherence=self.complex_gain,
-                              error_lines=error_lines if self.complex_gain else None,
-                              band_channel_sums=band_channel_sums if self.mode is GainMode.BAND else None)
-        g, rho = out if self.complex_gain else (out, None)
-        return np.nan_to_num(g, nan=0.0), rho
-
-    def apply(self, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
-        """The drive step alpha d."""
-        return apply_gains(direction, gains, mode=self.mode.value, band_index=self.band_index)
-
-    def step(self, impedance: object, direction: np.ndarray, gains: np.ndarray) -> np.ndarray:
-        """The drive step of ``gains`` along ``direction`` (d = Z e here: the impedance is not needed)."""
-        return self.apply(direction, gains)
 
 
 class QnilcStrategy:
-    """The QNILC update with the options of :class:`~.config.QnilcOptions` (see the module docstring)."""
+    """The QNILC update with the parts of ``options`` (see the module docstring)."""
 
     name = "qnilc"
 
     def __init__(self, options: QnilcOptions, ctx: CampaignContext) -> None:
         self.opt = options
-        self.local = options.gain_mode is GainMode.LOCAL
-        self.rule: GainRule | LocalGainRule = (
-            LocalGainRule(ctx, options.gain_window_s, options.max_gain, per_channel=options.local_per_channel)
-            if self.local
-            else GainRule(options.gain_mode, ctx, options.gain_bands, options.max_gain, options.complex_gain))
-        self.scaling = ErrorScaling(options, self.rule, self.local)       # contact windows, window gains
+        self.gains = make_gain_rule(options.gains, ctx)
+        self.safeguard = Safeguard(options.safeguard, self.gains)
+        self.shapers = [SHAPERS[o.part][1](o, ctx, self.gains) for o in options.shapers]
 
-    # -- helpers ---------------------------------------------------------------------------
-    def _broyden(self, state: CampaignState, drive_step: np.ndarray, response_step: np.ndarray) -> None:
-        if self.opt.broyden:
-            assert state.impedance is not None
-            state.impedance.broyden_update(drive_step, response_step, min_relative_energy=self.opt.broyden_min_energy,
-                                           max_relative_correction=self.opt.broyden_trust)
+    # -- the pipeline ----------------------------------------------------------------------
+    def next_playout(self, ctx: CampaignContext, state: CampaignState) -> Optional[PlayoutRequest]:
+        step = self.step_memory(state)
+        if step.pending:                                   # a step under way (also after a resume)
+            return self._pending_request(state, step)
+        assert state.response is not None
+        step.err_old, step.attempts, step.halvings = ctx.total_error(state.response), 0, 0
+        if step.plan_direction is not None:               # the first step, planned from the initial playout
+            step.direction, step.gains, step.equiv = step.plan_direction, step.plan_gains, step.plan_equiv
+            step.plan_direction = step.plan_gains = step.plan_equiv = None
+            step.planned, step.shaped = True, ""
+        else:
+            error = ShapedError(ctx.error(state.response))
+            step.shaped = ",".join(s.name for s in self.shapers if s.shape(error, ctx, state))    # 1. shapers
+            step.direction = self._direction(ctx, state, error)                                   # 2. direction
+            step.planned = False
+            if step.prior is None:                                                                # 3. gains
+                return self._estimating(state, step)
+            step.gains = step.equiv = step.prior
+        return self._begin(state, step)
 
-    def _step_request(self, state: CampaignState) -> PlayoutRequest:
-        mem = state.memory
-        assert state.drive is not None and mem.direction is not None and mem.gains is not None
-        return PlayoutRequest("iteration", state.iteration + 1,
-                              state.drive + self.rule.step(state.impedance, mem.direction, mem.gains))
+    def on_response(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
+                    response: np.ndarray) -> Outcome:
+        step = self.step_memory(state)
+        assert state.response is not None and state.drive is not None
+        pair = Pair(ctx, ctx.tracking_error(state.response), response - state.response, self.gains.lines,
+                    planned=step.planned, played=step.gains, shaped=tuple(filter(None, step.shaped.split(","))))
+        if request.purpose == "estimating":                # eqs 25-26
+            step.gains = step.equiv = self.gains.measure(pair, np.array([step.lam]))[0]
+            step.pending = "begin"
+            return Outcome("estimating")
+        assert step.gains is not None and step.equiv is not None
+        hindsight, coherence = self.gains.measure(pair, step.gains)
+        step.attempts += 1
+        accepted = self.safeguard.accepts(ctx, response, step)                                    # 4. safeguard
+        self._learn_model(state, RecordDifference(request.drive, state.drive), pair)              # 5. learn: eq 19
+        if not accepted:
+            self.safeguard.after_rejection(state, step, hindsight)
+            return Outcome("rejected")
+        gain = float(np.mean(np.abs(step.equiv)))
+        step.prior = self._next_gains(step, hindsight, coherence)
+        for shaper in self.shapers:
+            shaper.learn(pair, ctx, state)
+        state.drive, state.response, state.iteration = request.drive, response, request.iteration
+        step.pending, step.direction = "", None
+        return Outcome("iteration", accepted=True, gain=gain)
 
-    def _direction(self, ctx: CampaignContext, state: CampaignState, error: np.ndarray) -> np.ndarray:
-        """What a step's gains multiply: d = Z e (eqs 13-14), tapered; for local gains e itself.
-
-        With ``window_gains`` e is first scaled by the last pair's window gains, with
-        ``contact_scaling`` down in its contact windows (in place: ``error`` is the caller's
-        fresh array)."""
-        if self.local:
-            return error
-        assert state.impedance is not None
-        self.scaling.apply(ctx, state.memory, error)
-        return search_direction(state.impedance, error, self.scaling.band_scale(state.memory)) * ctx.taper[:, None]
-
-    # -- the strategy interface ------------------------------------------------------------
     def start(self, ctx: CampaignContext, state: CampaignState, from_rest: bool = True) -> None:
-        """u0 = level Z r was an estimating step along d0 = Z r from rest: its gain is free.
+        """u0 = level Z r was an estimating step along d0 = Z r from rest: its gains plan the first step.
 
         Not when the campaign started from a given drive (``from_rest`` False).
         """
         assert state.drive is not None and state.response is not None and state.impedance is not None
-        mem = state.memory
-        mem.e0_total = ctx.total_error(state.response)
-        if not self.opt.initial_estimate or not from_rest:
+        step = self.step_memory(state)
+        step.e0_total = ctx.total_error(state.response)
+        if not self.opt.schedule.initial_estimate or not from_rest:
             return
-        level = ctx.config.initial_level
-        d0 = self._direction(ctx, state, ctx.target_ext)
-        target, played = ctx.target_ext, np.array([level])
-        shape = (self.opt.initial_shape > 0 and isinstance(self.rule, GainRule) and self.rule.band_index is not None
-                 and self.rule.complex_gain)
-        if shape:
-            assert isinstance(self.rule, GainRule)
-            alpha, measured = self.rule.measure_trusted(target, state.response, played, self.opt.initial_trust,
-                                                        self.opt.initial_overshoot)
-        else:
-            alpha = self.rule.measure(target, state.response, played, trust=self.opt.initial_trust,
-                                      max_ratio=self.opt.initial_overshoot)
-        gains = clip_gains(alpha - level, self.opt.max_gain)
-        if shape:
-            d0 += self._shape_step(ctx, state, target, measured, alpha, gains)
-        del target
-        self._broyden(state, state.drive, state.response)
-        mem.plan_direction, mem.plan_gains, mem.plan_equiv = d0, gains, alpha
+        level = ctx.initial_level
+        target = ctx.target_ext
+        pair = Pair(ctx, target, state.response, self.gains.lines, planned=True, initial=True)
+        z = state.impedance
+        d0 = z.apply_spectrum(ctx.target_lines(z.lines.shape[0])) * ctx.taper[:, None]      # d0 = Z r
+        alpha, measured = self.gains.measure_initial(pair, level)
+        first = FirstStep(pair, d0, clip_gains(alpha - level, self.gains.opt.max_gain), alpha, measured)
+        for shaper in self.shapers:
+            shaper.plan(ctx, state, first)
+        del target, pair
+        self._learn_model(state, state.drive, None, response=state.response)
+        step.plan_direction, step.plan_gains, step.plan_equiv = first.direction, first.gains, first.equivalent
 
-    def _shape_step(self, ctx: CampaignContext, state: CampaignState, target: np.ndarray, measured: np.ndarray,
-                    alpha: np.ndarray, gains: np.ndarray) -> np.ndarray:
-        """``initial_shape``: the first step's share of Z e_s, the initial playout's shape error
-        (:mod:`~ilc_drivefile.core.initialshape`), as a part of the planned direction: times the
-        planned gains it plays ``initial_shape`` x alpha x Z e_s (alpha the first step's gain per
-        band, so the shape error is corrected at the level the rig is driven with), tapered as
-        every direction. Made on the in-band lines: the target's are held, the initial
-        response's were just taken by the gain measurement, the floor above the band comes from
-        the samples by Parseval; one record is transformed back. Its lines are kept for the
-        nonlinearity index of the first pair (``memory.shape_lines``). ``target``: the played-length
-        target; ``measured``: alpha_b as the initial pair measured it; ``alpha``, ``gains``: the
-        first step's gains along Z r (shrunk by ``initial_trust``) and as played from u0."""
-        assert state.response is not None and state.impedance is not None
-        assert isinstance(self.rule, GainRule) and self.rule.band_index is not None
-        level, n = ctx.config.initial_level, ctx.num_samples
-        lines = self.scaling.band_lines()
-        y0 = inband_spectrum(state.response, lines, memo=MEMO)                             # the measurement's
-        r = ctx.target_lines(lines)
-        noise = noise_power_per_line(np.sum(np.abs(y0) ** 2, axis=0), line_power(state.response), n, lines)
-        e_s = shape_error_lines(r, y0, level, measured, self.rule.band_index, noise, line_power(target))
-        del y0, r
-        forwards = positive(gains) & (np.abs(gains) > 1e-6 * np.maximum(np.abs(alpha), 1e-300))
-        ratio = np.where(forwards, self.opt.initial_shape * alpha / np.where(forwards, gains, 1.0), 0.0)
-        z = state.impedance.lines
-        k = min(z.shape[0], e_s.shape[0])                   # Z is zero above the control band
-        band = self.rule.band_index[:k]
-        d_s = line_matvec(z[:k], e_s[:k].astype(z.dtype))   # Z E_s (eqs 13-14)
-        d_s *= np.where(band >= 0, ratio[np.clip(band, 0, None)], 0.0)[:, None].astype(d_s.dtype)
-        state.memory.shape_lines = e_s.astype(np.complex64)
-        step = record_from_lines(d_s, n)
-        step *= ctx.taper[:, None]
-        return step
+    # -- the parts' glue --------------------------------------------------------------------
+    def step_memory(self, state: CampaignState) -> StepMemory:
+        return state.memory.slot("step", StepMemory)
+
+    def bind(self, state: CampaignState) -> None:
+        """Check (and convert) every memory slot this strategy uses, e.g. after a checkpoint was read."""
+        self.step_memory(state)
+        for shaper in self.shapers:
+            shaper.memory(state)
+
+    def _direction(self, ctx: CampaignContext, state: CampaignState, error: ShapedError) -> np.ndarray:
+        """d = Z e (eqs 13-14) of the shaped error, tapered."""
+        assert state.impedance is not None
+        if error.band_scale is None:
+            return state.impedance.apply(error.samples) * ctx.taper[:, None]
+        return state.impedance.apply(error.samples, error.band_scale) * ctx.taper[:, None]
+
+    def _learn_model(self, state: CampaignState, drive_step: "np.ndarray | RecordDifference",
+                     pair: Optional[Pair], response: Optional[np.ndarray] = None) -> None:
+        """Broyden's update of Z (eq 19) from a played drive step and its response change."""
+        model = self.opt.model
+        if not model.broyden:
+            return
+        assert state.impedance is not None
+        lines = state.impedance.lines.shape[0]
+        state.impedance.broyden_update(drive_step, pair.change if pair is not None else response,
+                                       min_relative_energy=model.min_energy, max_relative_correction=model.trust,
+                                       response_lines=pair.change_lines(lines) if pair is not None else None)
+
+    def _next_gains(self, step: StepMemory, hindsight: np.ndarray,
+                    coherence: Optional[np.ndarray]) -> Optional[np.ndarray]:
+        """The next step's gains in hindsight (None: the next step measures its own)."""
+        assert step.gains is not None and step.equiv is not None
+        schedule = self.opt.schedule
+        ratio = hindsight / np.where(positive(step.gains), step.gains, np.inf)
+        confirmed = bool(np.all(np.abs(ratio - 1.0) < schedule.adaptive_tolerance))
+        if not (schedule.estimating is Estimating.HINDSIGHT
+                or (schedule.estimating is Estimating.ADAPTIVE and confirmed)):
+            return None
+        return self.gains.next_gains(step.equiv * ratio, coherence)
+
+    def _estimating(self, state: CampaignState, step: StepMemory) -> PlayoutRequest:
+        """An estimating playout u_k + lambda d (eq 22), lambda scaled with the error where asked."""
+        schedule = self.opt.schedule
+        lam = schedule.step
+        if schedule.step_mode is StepMode.ERROR_SCALED:
+            lam = min(1.0, schedule.step * np.sqrt(step.e0_total / step.err_old))
+        step.pending, step.lam = "estimating", float(lam)
+        return self._pending_request(state, step)
+
+    def _pending_request(self, state: CampaignState, step: StepMemory) -> Optional[PlayoutRequest]:
+        assert state.drive is not None and step.direction is not None
+        if step.pending == "estimating":
+            return PlayoutRequest("estimating", state.iteration + 1, state.drive + step.lam * step.direction)
+        if step.pending == "begin":
+            return self._begin(state, step)
+        assert step.gains is not None
+        return PlayoutRequest("iteration", state.iteration + 1, state.drive + self.gains.apply(step.direction, step.gains))
+
+    def _begin(self, state: CampaignState, step: StepMemory) -> Optional[PlayoutRequest]:
+        assert step.gains is not None
+        if not np.any(positive(step.gains)):
+            step.pending = ""
+            state.finish("no descent: the estimated gain is zero")
+            return None
+        step.pending = "step"
+        return self._pending_request(state, step)
 
     def rescale(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
                 scale: float) -> PlayoutRequest:
         """A step kept inside the rig's limits: the gains (or lambda) it plays shrink with it."""
-        mem = state.memory
+        step = self.step_memory(state)
         if request.purpose == "estimating":
-            mem.lam *= scale
+            step.lam *= scale
         else:
-            assert mem.gains is not None and mem.equiv is not None
-            mem.gains, mem.equiv = mem.gains * scale, mem.equiv * scale
+            assert step.gains is not None and step.equiv is not None
+            step.gains, step.equiv = step.gains * scale, step.equiv * scale
         return scaled_request(state, request, scale)
-
-    def next_playout(self, ctx: CampaignContext, state: CampaignState) -> Optional[PlayoutRequest]:
-        mem = state.memory
-        assert state.drive is not None and state.response is not None and state.impedance is not None
-        if mem.pending == "step":                         # a rejected step, replayed
-            return self._step_request(state)
-        if mem.pending == "estimating":                   # an estimating playout in flight at a stop
-            assert mem.direction is not None
-            return PlayoutRequest("estimating", state.iteration + 1, state.drive + mem.lam * mem.direction)
-        if mem.pending == "begin":                        # gains measured by the estimating playout
-            return self._begin_step(state)
-        mem.err_old = ctx.total_error(state.response)
-        mem.attempts = mem.halvings = 0
-        if mem.plan_direction is not None:
-            mem.direction, mem.gains, mem.equiv = mem.plan_direction, mem.plan_gains, mem.plan_equiv
-            mem.plan_direction = mem.plan_gains = mem.plan_equiv = None
-            mem.planned, mem.windowed = True, False
-        else:
-            mem.direction = self._direction(ctx, state, ctx.error(state.response))
-            mem.planned, mem.windowed = False, self.opt.window_gains and mem.window_gain is not None
-            if mem.prior is None:
-                lam = self.opt.step
-                if self.opt.step_mode is StepMode.ERROR_SCALED:
-                    lam = min(1.0, self.opt.step * np.sqrt(mem.e0_total / mem.err_old))
-                mem.pending, mem.lam = "estimating", float(lam)
-                return PlayoutRequest("estimating", state.iteration + 1, state.drive + mem.lam * mem.direction)
-            mem.gains = mem.equiv = mem.prior
-        return self._begin_step(state)
-
-    def _begin_step(self, state: CampaignState) -> Optional[PlayoutRequest]:
-        mem = state.memory
-        assert mem.gains is not None
-        if not np.any(positive(mem.gains)):
-            mem.pending = ""
-            state.finish("no descent: the estimated gain is zero")
-            return None
-        mem.pending = "step"
-        return self._step_request(state)
-
-    def on_response(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
-                    response: np.ndarray) -> Outcome:
-        if request.purpose == "estimating":
-            return self._on_estimating(ctx, state, request, response)
-        return self._on_step(ctx, state, request, response)
-
-    def _on_estimating(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
-                       response: np.ndarray) -> Outcome:
-        mem = state.memory
-        assert state.response is not None and state.drive is not None
-        e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        mem.gains = mem.equiv = self.rule.measure(e, response - state.response, np.array([mem.lam]))  # eqs 25-26
-        if self.opt.second_secant:
-            self._broyden(state, RecordDifference(request.drive, state.drive), response - state.response)
-        mem.pending = "begin"
-        return Outcome("estimating")
-
-    def _on_step(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
-                 response: np.ndarray) -> Outcome:
-        mem = state.memory
-        assert state.response is not None and state.drive is not None and mem.gains is not None
-        assert mem.equiv is not None
-        dy = response - state.response
-        e = ctx.error(state.response) if self.local else ctx.tracking_error(state.response)
-        error_lines: Optional[list] = [] if self.scaling.wants_error_lines(state) else None
-        band_channel_sums: Optional[list] = [] if self.scaling.wants_band_channel_sums() else None
-        hindsight, coherence = self.rule.measure_with_coherence(e, dy, mem.gains, error_lines=error_lines,
-                                                                band_channel_sums=band_channel_sums)
-        del e                                                                        # freed before eq 19
-        mem.attempts += 1
-        accepted = not self.opt.safeguard or ctx.total_error(response) <= mem.err_old
-        self._broyden(state, RecordDifference(request.drive, state.drive), dy)   # eq 19: learn from every step played
-        if not accepted:
-            self._after_rejection(state, hindsight)
-            return Outcome("rejected")
-        gain = float(np.mean(np.abs(mem.equiv)))
-        ratio = hindsight / np.where(positive(mem.gains), mem.gains, np.inf)
-        confirmed = bool(np.all(np.abs(ratio - 1.0) < self.opt.adaptive_tolerance))
-        keep = (self.opt.estimating is Estimating.HINDSIGHT
-                or (self.opt.estimating is Estimating.ADAPTIVE and confirmed))
-        mem.prior = (self._towards_fallback(self._retry_dropped_bands(clip_gains(mem.equiv * ratio, self.opt.max_gain)),
-                                            coherence) if keep else None)
-        self.scaling.after_step(ctx, state, dy, error_lines, band_channel_sums)
-        mem.shape_lines = None                                  # the first pair's only
-        state.drive, state.response, state.iteration = request.drive, response, request.iteration
-        mem.pending, mem.direction = "", None
-        return Outcome("iteration", accepted=True, gain=gain)
-
-    def _retry_dropped_bands(self, prior: np.ndarray) -> np.ndarray:
-        """Complex gains with ``fallback_gain``: a band whose hindsight gain collapsed to zero
-        (no descent measured in it) plays the classical gain ``fallback_gain`` on the next step.
-
-        A band played at gain 0 measures a hindsight ratio of 0 again, so without this it would
-        never be corrected again, although on a nonlinear rig its measured response change is
-        often the other bands' by-products (a bump stop's low-frequency force), not its own.
-        """
-        if self.opt.fallback_gain <= 0 or not np.iscomplexobj(prior):
-            return prior
-        return np.where(positive(prior), prior, self.opt.fallback_gain).astype(prior.dtype)
-
-    def _towards_fallback(self, prior: np.ndarray, coherence: np.ndarray | None) -> np.ndarray:
-        """``coherence_shrink``: the next gain w_b x hindsight + (1 - w_b) x ``fallback_gain``.
-
-        rho_b, the squared coherence of the played step's response change with the error in
-        band b, is the fraction of that band's error the best gain along the step would have
-        removed: high (0.7-0.99 on healthy steps) the pair supports its hindsight gain, low
-        (late in a campaign on a nonlinear rig, where the band's response change is mostly the
-        other bands' by-products or noise) its gain and phase are noise, and the classical gain
-        is the safer estimate. w_b rises linearly from 0 to 1 across ``coherence_trust``.
-        """
-        if not self.opt.coherence_shrink or coherence is None or self.opt.fallback_gain <= 0:
-            return prior
-        lo, hi = self.opt.coherence_trust
-        w = np.clip((coherence - lo) / (hi - lo), 0.0, 1.0)
-        return (w * prior + (1.0 - w) * self.opt.fallback_gain).astype(prior.dtype)
-
-    def _after_rejection(self, state: CampaignState, hindsight: np.ndarray) -> None:
-        """The safeguard rejected a step: replay it with the gains it measured, or backtrack.
-
-        The first replay plays the hindsight gains of the rejected playout (eq 26 on the played
-        pair). Without ``backtrack`` the campaign stops after three plays; with it, a further
-        rejection halves the step along the same direction (Armijo backtracking on the total
-        error), and only a step halved ``max_halvings`` times that still increases the error
-        ends the campaign: along Z e no descent is measurable. With complex gains and
-        ``fallback_gain`` the first halving is the classical step ``fallback_gain`` x Z e (real
-        gains, the learned phases dropped) and the later ones halve that.
-        """
-        mem = state.memory
-        assert mem.gains is not None and mem.equiv is not None
-        usable = bool(np.any(positive(hindsight)))
-        if usable and mem.attempts == 1:
-            mem.equiv = mem.equiv * hindsight / np.where(positive(mem.gains), mem.gains, 1.0)
-            mem.gains = hindsight
-            return
-        if not self.opt.backtrack:
-            if not usable or mem.attempts >= MAX_PLAYS_PER_STEP:
-                mem.pending = ""
-                state.finish("safeguard: the rejected steps all increased the error")
-            else:
-                mem.equiv = mem.equiv * hindsight / np.where(positive(mem.gains), mem.gains, 1.0)
-                mem.gains = hindsight
-            return
-        fallback = self.opt.fallback_gain > 0 and np.iscomplexobj(mem.gains)
-        if mem.halvings >= self.opt.max_halvings:
-            mem.pending = ""
-            what = (f"the classical step {self.opt.fallback_gain:g} Z e, halved {mem.halvings - 1} times"
-                    if fallback and mem.halvings > 0 else f"the step along Z e, halved {mem.halvings} times")
-            state.finish(f"no descent: {what}, still increased the error")
-            return
-        mem.halvings += 1
-        if mem.halvings == 1 and fallback:
-            real = np.full(mem.gains.shape, self.opt.fallback_gain, dtype=mem.gains.dtype)
-            mem.gains, mem.equiv = real, mem.equiv - mem.gains + real     # the classical step, phases dropped
-            return
-        mem.gains, mem.equiv = 0.5 * mem.gains, 0.5 * mem.equiv
-

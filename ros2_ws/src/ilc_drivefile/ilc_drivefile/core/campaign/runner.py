@@ -15,7 +15,6 @@ import numpy as np
 
 from ..atomic import OutputError
 from ..frf import FrfEstimate
-from ..ilc import search_direction
 from .config import CampaignConfig, CampaignError
 from .context import CampaignContext, make_context
 from .driveends import zero_ends
@@ -26,7 +25,6 @@ from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
 from .rigcheck import target_for_rig
 from .results import CampaignResult, Failure, IterationRecord, Observer, Observers, Playout
-from .secant import SecantStrategy
 from .signoff import SignOffError, evaluate
 from .state import CampaignState
 from .strategy import ClassicalStrategy, PlayoutRequest, UpdateStrategy
@@ -40,8 +38,6 @@ def make_strategy(config: CampaignConfig, ctx: CampaignContext) -> UpdateStrateg
     """The update strategy of ``config.method``."""
     if config.method == "classical":
         return ClassicalStrategy(config.gain)
-    if config.qnilc.secant_memory > 0:
-        return SecantStrategy(config.qnilc, ctx)
     return QnilcStrategy(config.qnilc, ctx)
 
 
@@ -71,6 +67,7 @@ class CampaignRunner:
         self.strategy = make_strategy(config, self.ctx)
         self.result = CampaignResult(config=config, sample_rate=self.ctx.sample_rate)
         self.state = state if state is not None else self._new_state(estimate)
+        self._bind_memory()
         self._restore_history()
         self.noise: Optional[np.ndarray] = None
         if self.state.phase == "identify":
@@ -86,6 +83,16 @@ class CampaignRunner:
             state.estimate = estimate
             state.phase = "initial"
         return state
+
+    def _bind_memory(self) -> None:
+        """A resumed state's strategy memory checked against the strategy's parts (CampaignError otherwise)."""
+        bind = getattr(self.strategy, "bind", None)
+        if bind is None:
+            return
+        try:
+            bind(self.state)
+        except ValueError as exc:
+            raise CampaignError(f"checkpoint: {exc}") from None
 
     def _restore_history(self) -> None:
         """A resumed campaign's result covers the whole campaign: its iterations so far."""
@@ -247,7 +254,8 @@ class CampaignRunner:
         if self.initial_drive is not None:
             u0 = self.initial_drive      # its ends faded to zero by _check_initial_drive
         else:
-            u0 = self.cfg.initial_level * search_direction(st.impedance, ctx.target_ext) * ctx.taper[:, None]
+            z = st.impedance
+            u0 = self.cfg.initial_level * z.apply_spectrum(ctx.target_lines(z.lines.shape[0])) * ctx.taper[:, None]
             req = self._limit(PlayoutRequest("initial", 0, u0))
             if req is None:
                 return

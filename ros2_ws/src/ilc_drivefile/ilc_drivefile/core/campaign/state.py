@@ -1,70 +1,105 @@
-"""The one explicit campaign state, and its checkpoint file (one ``.npz``, no pickle).
-
-Everything a campaign needs to continue exactly where it stopped: the phase, the last
-accepted drive and response, the FRF estimate and the impedance as updated (only where the
-method updates it, ``CampaignConfig.updates_impedance``: otherwise it is rebuilt from the
-estimate, 0.39 GiB less to write per playout at 24 channels x 30 min), the update
-strategy's memory (gains, plans, a step in progress), the playout counters, the RNG state
-and the iteration history. :func:`save_state` writes it atomically (temporary file, fsync,
-rename) as numpy arrays plus one JSON document stored as a byte array; :func:`load_state`
-reads it back with ``allow_pickle=False``.
+"""The one explicit campaign state: the phase, the last accepted drive and response, the
+FRF estimate and the impedance, the update strategy's memory, the playout counters, the RNG
+state and the iteration history — everything a campaign needs to continue exactly where it
+stopped. Its checkpoint file is :mod:`.checkpoint`.
 """
 from __future__ import annotations
 
-import json
-import os
-import zipfile
-from dataclasses import dataclass, field, fields
-from typing import Any, Optional
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
+from typing import Any, Optional, TypeVar
 
 import numpy as np
 
-from ..atomic import atomic_open
 from ..frf import FrfEstimate
 from ..impedance import Impedance
-from .config import CampaignConfig
 
-FORMAT = "ilc_drivefile.campaign_state/1"
+T = TypeVar("T")
 #: the purposes a playout is counted under ("rejected": an iteration the safeguard rejected)
 PURPOSES = ("identification", "initial", "estimating", "iteration", "rejected")
 PHASES = ("identify", "initial", "iterate", "done")
 
 
-@dataclass
 class StrategyMemory:
-    """What an update strategy carries from one playout to the next (flat, serialisable).
+    """What an update strategy carries from one playout to the next, in named slots.
 
-    QNILC uses all of it; the classical update none. ``pending`` says where the strategy is:
-    "" (the next step starts from the last accepted iteration), "estimating" (an estimating
-    playout is due), "begin" (its gains are measured, the step is due) or "step" (a step is
-    due: the first play or the replay of a rejected one).
+    Each part of a strategy keeps its own slot (a dataclass of arrays, numbers, flags and
+    strings: the QNILC step's :class:`~.stepmemory.StepMemory`, each error shaper's memory);
+    the classical update keeps none. :meth:`slot` gives a part its slot, made on first use; a
+    slot read from a checkpoint is a plain dict until its part asks for it, and is then checked
+    against the part's dataclass (ValueError naming the field otherwise).
     """
 
-    pending: str = ""
-    direction: Optional[np.ndarray] = None     # d of the step in progress (drive samples x channels)
-    gains: Optional[np.ndarray] = None         # gains the step plays
-    equiv: Optional[np.ndarray] = None         # the same expressed along Z e (reported)
-    lam: float = 0.0                           # estimating step in flight
-    err_old: float = 0.0                       # total error before the step
-    attempts: int = 0                          # plays of the current step so far
-    halvings: int = 0                          # times the current step was halved (backtracking)
-    plan_direction: Optional[np.ndarray] = None  # a step planned without an estimating playout
-    plan_gains: Optional[np.ndarray] = None
-    plan_equiv: Optional[np.ndarray] = None
-    prior: Optional[np.ndarray] = None         # gains for the next direction (hindsight)
-    e0_total: float = 0.0                      # total error of the initial playout
-    sec_s: Optional[np.ndarray] = None         # multisecant pairs about u_k: drive changes (m x samples x N)
-    sec_dy: Optional[np.ndarray] = None        # and their response changes (m x samples x M)
-    coef: Optional[np.ndarray] = None          # the secant coefficients of the step in progress
-    planned: bool = False                      # the step in progress is the planned first one (along Z r)
-    contact_scale: Optional[np.ndarray] = None  # the error's scale before Z per window x response channel (.contact)
-    nonlinearity: Optional[np.ndarray] = None   # per response channel, from the first step (.windowgain)
-    window_gain: Optional[np.ndarray] = None    # the next step's error scale per window x response channel (.windowgain)
-    windowed: bool = False                      # the step in progress was made with window gains
-    channel_ratio: Optional[np.ndarray] = None  # the last pair's hindsight ratio per response channel (.windowgain)
-    band_channel_ratio: Optional[np.ndarray] = None  # the same per gain band x response channel
-    band_channel_gain: Optional[np.ndarray] = None   # the next step's error scale per band x channel (None: none)
-    shape_lines: Optional[np.ndarray] = None    # the planned first step's shape error, in-band lines x channels
+    def __init__(self, slots: Optional[dict[str, Any]] = None) -> None:
+        self.slots: dict[str, Any] = dict(slots or {})
+
+    def slot(self, name: str, cls: type[T]) -> T:
+        """The slot ``name`` as a ``cls`` (a dataclass with defaults for every field)."""
+        value = self.slots.get(name)
+        if isinstance(value, cls):
+            return value
+        if value is None:
+            value = cls()
+        elif isinstance(value, dict):
+            value = _slot_from_dict(name, cls, value)
+        else:
+            raise ValueError(f"memory.{name}: holds a {type(value).__name__}, expected {cls.__name__}")
+        self.slots[name] = value
+        return value
+
+    def as_dicts(self) -> dict[str, dict[str, Any]]:
+        """Every slot as a plain dict of its fields (what a checkpoint stores)."""
+        return {name: ({g.name: getattr(v, g.name) for g in fields(v)} if is_dataclass(v) else dict(v))
+                for name, v in self.slots.items()}
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, StrategyMemory):
+            return NotImplemented
+        a, b = self.as_dicts(), other.as_dicts()
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+
+    def __repr__(self) -> str:
+        return f"StrategyMemory({sorted(self.slots)})"
+
+
+def _same(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    if a.keys() != b.keys():
+        return False
+    for k, v in a.items():
+        w = b[k]
+        if isinstance(v, np.ndarray) or isinstance(w, np.ndarray):
+            if not (isinstance(v, np.ndarray) and isinstance(w, np.ndarray) and v.shape == w.shape
+                    and np.array_equal(v, w)):
+                return False
+        elif v != w:
+            return False
+    return True
+
+
+def _slot_from_dict(name: str, cls: type[T], values: dict[str, Any]) -> T:
+    """A slot as read from a checkpoint, checked field by field against its dataclass."""
+    known = {f.name: f for f in fields(cls)}    # type: ignore[arg-type]
+    for key, v in values.items():
+        f = known.get(key)
+        if f is None:
+            raise ValueError(f"memory.{name}.{key}: not a field of {cls.__name__}")
+        default = f.default if f.default is not MISSING else None
+        if v is None:
+            continue
+        if default is None:
+            ok = isinstance(v, np.ndarray)
+        elif isinstance(default, bool):
+            ok = isinstance(v, (bool, np.bool_))
+        elif isinstance(default, (int, float)):
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+        elif isinstance(default, str):
+            ok = isinstance(v, str)
+        else:
+            ok = isinstance(v, np.ndarray)
+        if not ok:
+            raise ValueError(f"memory.{name}.{key}: {type(v).__name__} {v!r:.40}, expected the type of {default!r}")
+        if isinstance(v, np.ndarray) and np.issubdtype(v.dtype, np.number) and not np.all(np.isfinite(v)):
+            raise ValueError(f"memory.{name}.{key}: contains NaN or Inf")
+    return cls(**values)
 
 
 @dataclass
@@ -94,101 +129,3 @@ class CampaignState:
         self.stop_reason = self.stop_reason or reason
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def state_payload(state: CampaignState, config: CampaignConfig,
-                  extra: Optional[dict[str, Any]] = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The state as (arrays, JSON-able metadata); ``extra`` is stored with it (e.g. the parameters)."""
-    arrays: dict[str, np.ndarray] = {}
-    meta: dict[str, Any] = {"format": FORMAT, "config": config.as_dict(), "extra": extra or {}}
-    for f in fields(state):
-        v = getattr(state, f.name)
-        if f.name == "memory":
-            mem: dict[str, Any] = {}
-            for g in fields(v):
-                mv = getattr(v, g.name)
-                if isinstance(mv, np.ndarray):
-                    arrays[f"memory.{g.name}"] = mv
-                else:
-                    mem[g.name] = mv
-            meta["memory"] = mem
-        elif f.name == "estimate":
-            if v is not None:
-                for g in ("freqs", "frf", "coherence", "drive_rms", "response_rms"):
-                    arrays[f"estimate.{g}"] = getattr(v, g)
-                meta["estimate_averages"] = int(v.averages)
-        elif f.name == "impedance":
-            if v is not None and config.updates_impedance:
-                arrays["impedance.lines"] = v.lines
-                meta["impedance_samples"] = int(v.num_samples)
-        elif isinstance(v, np.ndarray):
-            arrays[f.name] = v
-        elif v is not None:
-            meta[f.name] = v
-    return arrays, meta
-
-
-def save_state(path: str | os.PathLike[str], state: CampaignState, config: CampaignConfig,
-               extra: Optional[dict[str, Any]] = None) -> None:
-    """Write ``state`` (and ``config``, ``extra``) to ``path`` atomically as one ``.npz``."""
-    arrays, meta = state_payload(state, config, extra)
-    blob = json.dumps(meta, default=_json_default, allow_nan=True).encode("utf-8")
-    arrays["meta.json"] = np.frombuffer(blob, dtype=np.uint8)
-    with atomic_open(path) as fh:
-        np.savez(fh, **arrays)
-
-
-def load_state(path: str | os.PathLike[str]) -> tuple[CampaignState, CampaignConfig, dict[str, Any]]:
-    """Read a checkpoint: ``(state, config, extra)``; ValueError (one line) if it is not one, and
-    nothing else whatever the file holds (what it holds is checked by :mod:`.validate`)."""
-    source = os.fspath(path)
-    try:
-        return _read_state(source)
-    except ValueError as exc:
-        if str(exc).startswith(source):
-            raise
-        raise ValueError(f"{source}: not a usable campaign checkpoint ({exc})") from None
-    except Exception as exc:  # a field of another type than the reader expects
-        raise ValueError(f"{source}: not a usable campaign checkpoint ({type(exc).__name__}: {exc})") from None
-
-
-def _read_state(source: str) -> tuple[CampaignState, CampaignConfig, dict[str, Any]]:
-    try:
-        with np.load(source, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{source}: not a readable campaign checkpoint ({exc})") from None
-    try:
-        meta = json.loads(arrays.pop("meta.json").tobytes().decode("utf-8"))
-    except (KeyError, ValueError) as exc:
-        raise ValueError(f"{source}: checkpoint without its metadata ({exc})") from None
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{source}: format {meta.get('format')!r}, expected {FORMAT!r}")
-    try:
-        config = CampaignConfig.from_dict(meta["config"])
-        mem = StrategyMemory(**meta.get("memory", {}))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{source}: checkpoint with a bad configuration ({exc})") from None
-    for k, v in arrays.items():
-        if k.startswith("memory."):
-            setattr(mem, k[len("memory."):], v)
-    state = CampaignState(memory=mem)
-    for f in fields(state):
-        if f.name in meta and f.name not in ("memory",):
-            setattr(state, f.name, meta[f.name])
-    state.drive = arrays.get("drive")
-    state.response = arrays.get("response")
-    if "estimate.frf" in arrays:
-        state.estimate = FrfEstimate(freqs=arrays["estimate.freqs"], frf=arrays["estimate.frf"],
-                                     coherence=arrays["estimate.coherence"], drive_rms=arrays["estimate.drive_rms"],
-                                     response_rms=arrays["estimate.response_rms"],
-                                     averages=int(meta.get("estimate_averages", 0)))
-    if "impedance.lines" in arrays:
-        state.impedance = Impedance(arrays["impedance.lines"], int(meta["impedance_samples"]))
-    return state, config, meta.get("extra", {})
