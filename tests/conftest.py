@@ -42,6 +42,21 @@ def assert_resumes_as_uninterrupted(make_rig, target, paths, whole) -> None:
         assert resumed.playouts == whole.playouts, path.name
 
 
+class Checkpoints:
+    """Saves the state after every playout to its own file, as a run directory would."""
+
+    def __init__(self, directory, config):
+        self.directory = directory
+        self.config = config
+        self.paths = []
+
+    def checkpoint(self, state: CampaignState) -> None:
+        path = self.directory / f"state{len(self.paths):02d}.npz"
+        from ilc_drivefile.core.campaign import save_state
+        save_state(path, state, self.config, extra={"n": len(self.paths)})
+        self.paths.append(path)
+
+
 def playouts_to_tolerance(make_rig, configs, tol: float = 1.0) -> list:
     """Playouts to ``tol`` % in every channel (None: not reached) of each config on the rig
     ``make_rig(seed)`` builds with its default target: one identification (seed 0) shared, the

@@ -8,7 +8,7 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from conftest import road_like_target
+from conftest import Checkpoints, road_like_target
 from ilc_drivefile.core.campaign import (QNILC_PRESETS, CampaignConfig, CampaignError, CampaignState, Observer,
                                          load_state, run_campaign, save_state)
 from rig_sim.core.published import benign_linear_rig
@@ -32,22 +32,8 @@ def test_campaign_config_defaults_are_iterates_defaults():
         assert getattr(cfg, name) == PARAMETER_TABLE[name].default, name
 
 
-class Checkpoints(Observer):
-    """Saves the state after every playout to its own file, as a run directory would."""
-
-    def __init__(self, directory, config):
-        self.directory = directory
-        self.config = config
-        self.paths = []
-
-    def checkpoint(self, state: CampaignState) -> None:
-        path = self.directory / f"state{len(self.paths):02d}.npz"
-        save_state(path, state, self.config, extra={"n": len(self.paths)})
-        self.paths.append(path)
-
-
-@pytest.mark.parametrize("method,preset", [("classical", None), ("qnilc", "fast"), ("qnilc", "paper"), ("qnilc", "local"),
-                                           ("qnilc", "secant"), ("qnilc", "complex-band"),
+@pytest.mark.parametrize("method,preset", [("classical", None), ("qnilc", "fast"), ("qnilc", "paper"),
+                                           ("qnilc", "complex-band"),
                                            ("qnilc", "adaptive")])
 def test_a_campaign_resumed_from_any_checkpoint_ends_as_the_uninterrupted_one(tmp_path, method, preset):
     target = road_like_target(seconds=6.0)

@@ -1,6 +1,7 @@
 """The default method's fallbacks: after a rejected step it still descends; backtracking halves
-the step and stops only when no descent exists; the paper's preset as printed on a linear rig;
-the local gains are eq 26 when there is one window; the rig zoo builds."""
+the step and stops only when no descent exists; the first step's trust in the initial playout;
+the next gains move towards the classical gain where a band's pair explains little; the paper's
+preset as printed on a linear rig; the rig zoo builds."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -9,10 +10,9 @@ import numpy as np
 import pytest
 
 from conftest import road_like_target
-from ilc_drivefile.core.campaign import DEFAULT_PRESET, QNILC_PRESETS, CampaignConfig, Observer, run_campaign
+from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, BandGainOptions, CampaignConfig,
+                                         GlobalGainOptions, Observer, run_campaign)
 from ilc_drivefile.core.campaign.context import make_context
-from ilc_drivefile.core.campaign.localgain import LocalGainRule
-from ilc_drivefile.core.ilc import optimal_gain
 from rig_sim.core.published import benign_linear_rig
 from rig_sim.core.zoo import ZOO, ZOO_DOC, ZOO_NAMES, make_zoo_rig, zoo_target
 
@@ -93,7 +93,7 @@ def test_backtracking_halves_the_step_and_stops_only_when_no_descent_exists():
     opt = QNILC_PRESETS[DEFAULT_PRESET]
     res = run_campaign(rig, road_like_target(seconds=6.0), _small(max_iterations=10), steps)
     assert res.stop_reason.startswith("no descent"), res.stop_reason
-    assert res.playouts["rejected"] == 1 + opt.max_halvings    # the first play, then every halving
+    assert res.playouts["rejected"] == 1 + opt.safeguard.max_halvings    # the first play, then every halving
     assert [r.iteration for r in res.iterations] == [0]
     size = [float(np.linalg.norm(d - rig.u0)) for d in steps.drives]
     # the first halving is the classical step 0.5 Z e (the default's fallback), then its halves
@@ -103,7 +103,8 @@ def test_backtracking_halves_the_step_and_stops_only_when_no_descent_exists():
 
 def test_the_complex_halving_halves_the_step_itself_without_a_fallback_gain():
     rig, steps = Reversing(), Steps()
-    opt = replace(QNILC_PRESETS[DEFAULT_PRESET], fallback_gain=0.0)
+    default = QNILC_PRESETS[DEFAULT_PRESET]
+    opt = replace(default, gains=replace(default.gains, fallback_gain=0.0, coherence_shrink=False))
     res = run_campaign(rig, road_like_target(seconds=6.0), _small(max_iterations=10, qnilc=opt), steps)
     assert res.stop_reason.startswith("no descent: the step along Z e, halved 4 times"), res.stop_reason
     size = [float(np.linalg.norm(d - rig.u0)) for d in steps.drives]
@@ -111,42 +112,45 @@ def test_the_complex_halving_halves_the_step_itself_without_a_fallback_gain():
 
 
 def _rejected_twice(opt, gains):
-    """A complex-band strategy whose step (``gains`` per band) was rejected and replayed once."""
+    """A strategy whose step (``gains``) was rejected and replayed once: (strategy, state, step memory)."""
     from ilc_drivefile.core.campaign.qnilc import QnilcStrategy
     from ilc_drivefile.core.campaign.state import CampaignState
     ctx = make_context(road_like_target(seconds=4.0), CampaignConfig(), 256.0)
     strategy, state = QnilcStrategy(opt, ctx), CampaignState()
-    state.memory.gains, state.memory.equiv, state.memory.attempts = gains.copy(), gains.copy(), 2
-    return strategy, state
+    step = strategy.step_memory(state)
+    step.gains, step.equiv, step.attempts = gains.copy(), gains.copy(), 2
+    return strategy, state, step
 
 
 def test_the_fallback_drops_the_learned_phases_and_later_halvings_halve_it():
     opt = QNILC_PRESETS[DEFAULT_PRESET]
     rotated = 0.9 * np.exp(1j * np.radians([0.0, 40.0, -60.0, 80.0, 10.0]))   # a wrong phase per band
-    strategy, state = _rejected_twice(opt, rotated)
-    strategy._after_rejection(state, hindsight=rotated)
-    mem = state.memory
+    strategy, state, mem = _rejected_twice(opt, rotated)
+    strategy.safeguard.after_rejection(state, mem, rotated)
     np.testing.assert_array_equal(mem.gains, np.full(5, 0.5 + 0j))          # real: the model's own direction
     np.testing.assert_array_equal(mem.equiv, mem.gains)
     assert mem.halvings == 1 and not state.stop_reason
-    strategy._after_rejection(state, hindsight=rotated)
+    strategy.safeguard.after_rejection(state, mem, rotated)
     np.testing.assert_array_equal(mem.gains, np.full(5, 0.25 + 0j))
-    for _ in range(opt.max_halvings):
-        strategy._after_rejection(state, hindsight=rotated)
+    for _ in range(opt.safeguard.max_halvings):
+        strategy.safeguard.after_rejection(state, mem, rotated)
     assert state.stop_reason.startswith("no descent: the classical step 0.5 Z e, halved 3 times"), state.stop_reason
 
 
-def test_real_gains_are_halved_as_before():
-    opt = replace(QNILC_PRESETS["fast-band"], backtrack=True, fallback_gain=0.5)
-    real = np.array([0.9, 0.8, 0.7, 0.6, 0.5])
-    strategy, state = _rejected_twice(opt, real)
-    strategy._after_rejection(state, hindsight=real)
-    np.testing.assert_allclose(state.memory.gains, 0.5 * real)
+def test_a_real_gain_is_halved_without_a_fallback():
+    fast = QNILC_PRESETS["fast"]
+    opt = replace(fast, safeguard=replace(fast.safeguard, backtrack=True))
+    real = np.array([0.9])
+    strategy, state, mem = _rejected_twice(opt, real)
+    strategy.safeguard.after_rejection(state, mem, real)
+    np.testing.assert_allclose(mem.gains, 0.5 * real)
 
 
 def test_without_backtracking_the_safeguard_stops_after_three_plays():
     res = run_campaign(Reversing(), road_like_target(seconds=6.0),
-                       _small(max_iterations=10, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET], backtrack=False)))
+                       _small(max_iterations=10, qnilc=replace(QNILC_PRESETS[DEFAULT_PRESET],
+                                                               safeguard=replace(QNILC_PRESETS[DEFAULT_PRESET].safeguard,
+                                                                                 backtrack=False))))
     assert res.stop_reason.startswith("safeguard")
     assert res.playouts["rejected"] == 1                      # no usable hindsight gain: it stops at once
 
@@ -155,37 +159,9 @@ def test_the_paper_preset_reaches_one_percent_within_five_iterations_on_a_noise_
     target = road_like_target(seconds=8.0)
     res = run_campaign(benign_linear_rig(noise_pct=0.0), target,
                        _small(qnilc=QNILC_PRESETS["paper"], max_iterations=5))
-    assert QNILC_PRESETS["paper"].step == 0.1 and QNILC_PRESETS["paper"].gain_mode.value == "global"
+    assert QNILC_PRESETS["paper"].step == 0.1 and isinstance(QNILC_PRESETS["paper"].gains, GlobalGainOptions)
     assert res.converged and res.converged_at <= 5, [r.max_rms_error_pct for r in res.iterations]
     assert res.playouts["estimating"] == res.converged_at     # an estimating playout before every step
-
-
-def test_local_gains_with_one_window_are_the_gain_of_eq_26():
-    target = road_like_target(seconds=6.0)
-    ctx = make_context(target, CampaignConfig(), 256.0)
-    rule = LocalGainRule(ctx, window_s=1e6, max_gain=10.0, per_channel=False)
-    rng = np.random.default_rng(3)
-    e = ctx.target_ext + rng.standard_normal(ctx.target_ext.shape) * 50.0
-    dy = 0.6 * e + rng.standard_normal(e.shape) * 100.0
-    g = rule.measure(e, dy, np.array([0.8]))
-    expected = optimal_gain(e, dy, 0.8, ctx.weights)
-    assert rule.shape()[1] == 2                               # two hats cover the record: one gain field
-    np.testing.assert_allclose(g, expected, rtol=0.05)
-    np.testing.assert_allclose(rule.signal(g), expected, rtol=0.05)
-
-
-def test_local_gains_follow_a_gain_that_changes_along_the_record():
-    target = road_like_target(seconds=12.0)
-    ctx = make_context(target, CampaignConfig(), 256.0)
-    e = ctx.target_ext
-    k = np.where(np.arange(e.shape[0]) < e.shape[0] // 2, 0.5, 2.0)    # the rig's local gain
-    exact = LocalGainRule(ctx, window_s=2.0, max_gain=10.0, shrink=0.0)
-    g = exact.measure(e, k[:, None] * e, np.array([1.0]))
-    mid = exact.windows // 2
-    assert np.all(np.abs(g[:, 2:mid - 2] - 2.0) < 0.05)       # where the rig answers at half, twice the gain
-    assert np.all(np.abs(g[:, mid + 2:-3] - 0.5) < 0.05)
-    shrunk = LocalGainRule(ctx, window_s=2.0, max_gain=10.0).measure(e, k[:, None] * e, np.array([1.0]))
-    assert shrunk[:, 2:mid - 2].min() > 1.8 and shrunk[:, mid + 2:-3].max() < 0.52   # the default ridge keeps the shape
 
 
 @pytest.mark.parametrize("name", ZOO_NAMES)
@@ -246,11 +222,12 @@ def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust(monkey
     target = road_like_target(seconds=8.0)
     first, u0 = {}, None
     for trust in (1.0, 0.5, 0.0):
-        opt = replace(QNILC_PRESETS[DEFAULT_PRESET], initial_trust=trust, initial_shape=0.0)   # Z r alone
+        default = QNILC_PRESETS[DEFAULT_PRESET].without("initial-shape")                      # Z r alone
+        opt = replace(default, gains=replace(default.gains, initial_trust=trust))
         res = run_campaign(ScaledInitial(0.625), target, _small(max_iterations=1, qnilc=opt), keep_histories=True)
         first[trust], u0 = res.iterations[1].drive, res.iterations[0].drive
     n = u0.shape[0]
-    bands = band_lines(n, res.sample_rate, list(opt.gain_bands))
+    bands = band_lines(n, res.sample_rate, list(opt.gains.edges_hz))
     d0 = np.fft.rfft(u0, axis=0) / res.config.initial_level          # Z r (tapered): u0 = level Z r
     spec = {t: np.fft.rfft(d, axis=0) for t, d in first.items()}
     strong = np.abs(d0).sum(axis=1) > 1e-3 * np.abs(d0).sum(axis=1).max()
@@ -287,40 +264,31 @@ def test_a_rig_far_more_responsive_than_its_model_is_not_driven_above_1_25_times
 
 
 def test_the_default_preset_trusts_the_initial_playout_halfway():
-    assert QNILC_PRESETS[DEFAULT_PRESET].initial_trust == 0.5
-    assert QNILC_PRESETS["fast"].initial_trust == 1.0 and QNILC_PRESETS["paper"].initial_trust == 1.0
-
-
-@pytest.mark.parametrize("bad", [-0.1, float("nan"), 3.0])
-def test_a_fallback_gain_outside_zero_to_max_gain_is_refused(bad):
-    from ilc_drivefile.core.campaign import QnilcOptions
-    with pytest.raises(ValueError, match="fallback_gain"):
-        QnilcOptions(fallback_gain=bad)
+    assert QNILC_PRESETS[DEFAULT_PRESET].gains.initial_trust == 0.5
+    assert QNILC_PRESETS["fast"].gains.initial_trust == 1.0 and QNILC_PRESETS["paper"].gains.initial_trust == 1.0
 
 
 @pytest.mark.parametrize("bad", [(0.6, 0.3), (0.2, 1.5), (0.5,), (float("nan"), 0.6), "0.3"])
 def test_a_coherence_trust_that_is_not_lo_below_hi_in_zero_to_one_is_refused(bad):
-    from ilc_drivefile.core.campaign import QnilcOptions
     with pytest.raises(ValueError, match="coherence_trust"):
-        QnilcOptions(coherence_trust=bad)
+        BandGainOptions(fallback_gain=0.5, coherence_trust=bad)
 
 
 def test_a_band_whose_hindsight_gain_collapsed_to_zero_is_retried_at_the_fallback_gain():
     opt = QNILC_PRESETS[DEFAULT_PRESET]
     prior = np.array([0.0, 0.0, 0.7 * np.exp(0.3j), 0.9, -0.2 + 0.1j])       # two dropped, one backwards
-    strategy, _ = _rejected_twice(opt, prior)
-    retried = strategy._retry_dropped_bands(prior)
+    strategy = _rejected_twice(opt, prior)[0]
+    ones = np.ones(5)                                                            # every band well explained
+    retried = strategy.gains.next_gains(prior, ones)
     np.testing.assert_array_equal(retried, [0.5, 0.5, prior[2], prior[3], 0.5])
     assert retried.dtype == prior.dtype
-    off, _ = _rejected_twice(replace(opt, fallback_gain=0.0), prior)
-    np.testing.assert_array_equal(off._retry_dropped_bands(prior), prior)          # as before: dropped for good
-    real = np.array([0.0, 0.6, 0.8, 0.9, 0.7])
-    np.testing.assert_array_equal(strategy._retry_dropped_bands(real), real)       # real gains: unchanged
+    off = _rejected_twice(replace(opt, gains=replace(opt.gains, fallback_gain=0.0, coherence_shrink=False)), prior)[0]
+    np.testing.assert_array_equal(off.gains.next_gains(prior, ones), [0, 0, prior[2], prior[3], 0])   # dropped for good
 
 
 def test_band_coherence_is_one_where_the_step_explains_the_error_and_small_where_it_does_not():
-    from ilc_drivefile.core.spectra import filter_by_lines
-    from ilc_drivefile.core.stepgains import band_lines, gains_from_pair
+    from ilc_drivefile.core.spectra import filter_by_lines, line_power
+    from ilc_drivefile.core.stepgains import band_gains, band_lines
     n, fs = 4096, 256.0
     rng = np.random.default_rng(11)
     bands = band_lines(n, fs, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])
@@ -329,47 +297,24 @@ def test_band_coherence_is_one_where_the_step_explains_the_error_and_small_where
     explained = filter_by_lines(e, lines * 0.8 * np.exp(0.5j))
     unrelated = filter_by_lines(rng.standard_normal((n, 3)), np.where(bands >= 0, 1.0, 0.0) * (bands != 2))
     w = np.array([1.0, 0.5, 2.0])
-    g, rho = gains_from_pair(e, explained + unrelated, np.array([0.6]), w, mode="band", band_index=bands,
-                             complex_gain=True, return_coherence=True)
+    dy = explained + unrelated
+    m = band_gains(np.fft.rfft(e, axis=0), np.fft.rfft(dy, axis=0), float(line_power(dy) @ w ** 2), w, bands,
+                   np.array([0.6]))
+    g, rho = m.gains, m.coherence
     assert rho[2] == pytest.approx(1.0, abs=1e-9)
     assert g[2] == pytest.approx(0.6 / (0.8 * np.exp(0.5j)), rel=1e-9)    # eq 20: scale and phase undone
     assert np.all(rho[[0, 1, 3, 4]] < 0.2), rho                        # independent noise explains little
     assert np.all((rho >= 0) & (rho <= 1))
-    with pytest.raises(ValueError):
-        gains_from_pair(e, explained, np.array([0.6]), w, mode="band", band_index=bands, return_coherence=True)
 
 
 def test_the_next_gain_moves_towards_the_fallback_gain_as_the_coherence_falls():
     opt = QNILC_PRESETS[DEFAULT_PRESET]
-    assert opt.coherence_shrink and opt.fallback_gain == 0.5
+    assert opt.gains.coherence_shrink and opt.gains.fallback_gain == 0.5
     prior = np.array([1.2, 0.9 * np.exp(0.4j), 0.3, 0.8, 1.0 + 0j])
-    strategy, _ = _rejected_twice(opt, prior)
-    assert opt.coherence_trust == (0.3, 0.6)
+    strategy = _rejected_twice(opt, prior)[0]
+    assert opt.gains.coherence_trust == (0.3, 0.6)
     rho = np.array([1.0, 0.0, 0.45, 0.3, 0.6])      # trusted, classical, halfway, classical, trusted
-    np.testing.assert_allclose(strategy._towards_fallback(prior, rho), [1.2, 0.5, 0.4, 0.5, 1.0])
-    off, _ = _rejected_twice(replace(opt, coherence_shrink=False), prior)
-    np.testing.assert_array_equal(off._towards_fallback(prior, rho), prior)
-    np.testing.assert_array_equal(strategy._towards_fallback(prior, None), prior)   # real gains: no coherence
-
-
-def test_on_a_sharp_mode_the_default_keeps_the_identified_model_and_keeps_up_with_classical():
-    """A linear rig with a zeta = 0.005 mode at 11 Hz (half-power bandwidth 0.11 Hz, rings 2.9 s):
-    the record's per-line secants at the mode are smeared by leakage, so Broyden's update (eq 19)
-    corrupts Z there. The default does not update Z and needs no more playouts than the fixed
-    gain 0.625, the best classical gain on this rig; with Broyden's update it needed 12 against 7
-    (measured without the first step's shape correction, as then: with it both need 6)."""
-    from conftest import playouts_to_tolerance
-    from rig_sim.core.zoo import resonance_rig
-
-    def rig(seed):
-        return resonance_rig(seed=seed, zeta=0.005, f_mode=11.0)
-
-    base = CampaignConfig(max_iterations=12, seed=0)
-    assert QNILC_PRESETS[DEFAULT_PRESET].broyden is False
-    no_shape = replace(QNILC_PRESETS[DEFAULT_PRESET], initial_shape=0.0)
-    p_mine, p_classical, p_no_shape, p_broyden = playouts_to_tolerance(
-        rig, [base, replace(base, method="classical", gain=0.625), replace(base, qnilc=no_shape),
-              replace(base, qnilc=replace(no_shape, broyden=True))])
-    assert p_mine is not None and p_classical is not None and p_no_shape is not None
-    assert p_mine <= p_classical and p_no_shape <= p_classical, (p_mine, p_no_shape, p_classical)
-    assert p_broyden is None or p_broyden > p_no_shape, (p_broyden, p_no_shape)     # the update is what costs
+    np.testing.assert_allclose(strategy.gains.next_gains(prior, rho), [1.2, 0.5, 0.4, 0.5, 1.0])
+    off = _rejected_twice(replace(opt, gains=replace(opt.gains, coherence_shrink=False)), prior)[0]
+    np.testing.assert_array_equal(off.gains.next_gains(prior, rho), prior)
+    np.testing.assert_array_equal(strategy.gains.next_gains(prior, None), prior)   # no coherence measured

@@ -5,9 +5,12 @@ import numpy as np
 import pytest
 
 from conftest import road_like_target
-from ilc_drivefile.core.campaign import CampaignConfig, QnilcOptions, run_campaign
+from dataclasses import replace
+
+from ilc_drivefile.core.campaign import QNILC_PRESETS, CampaignConfig, run_campaign
 from ilc_drivefile.core.ilc import broyden_update, exact_line_search_gain, optimal_gain, search_direction
-from ilc_drivefile.core.stepgains import apply_gains, band_lines, gains_from_pair
+from ilc_drivefile.core.spectra import line_power
+from ilc_drivefile.core.stepgains import apply_gains, band_gains, band_lines
 from rig_sim.core.published import benign_linear_rig
 
 FS = 256.0
@@ -64,26 +67,6 @@ def test_optimal_gain_equals_exact_line_search_gain_on_a_linear_plant():
     exact = exact_line_search_gain(e, g_d, w)                   # eq 21
     assert alpha == pytest.approx(exact, rel=1e-9)
     assert 1.4 < alpha < 1.9                                    # ~1/0.6, not a trivial 1
-    assert np.allclose(gains_from_pair(e, y_hat - y, np.array([lam]), w, mode="global"), alpha)
-
-
-def test_band_gains_are_exact_per_band_on_a_linear_plant():
-    rig = benign_linear_rig(noise_pct=0.0)
-    target = road_like_target(seconds=8.0)
-    n = target.shape[0]
-    f = np.fft.rfftfreq(n, 1 / FS)
-    g = rig.frequency_response(f)
-    z = np.linalg.pinv(g) * np.where(f < 5, 0.5, 0.8)[:, None, None] * (f < 50)[:, None, None]
-    # (wrong by 2x below 5 Hz, by 1.25x above)
-    d = search_direction(z, target)
-    dy = rig.play(0.1 * d)
-    bands = band_lines(n, FS, [0.0, 5.0, 50.0])
-    gains = gains_from_pair(target, dy, np.array([0.1]), np.ones(3), mode="band", band_index=bands)
-    np.testing.assert_allclose(gains, [2.0, 1.25], rtol=2e-3)
-    step = apply_gains(d, gains, mode="band", band_index=bands)
-    y = rig.play(step)
-    from ilc_drivefile.core.signals import relative_rms_error_pct
-    assert relative_rms_error_pct(target, y).max() < 2.0
 
 
 def test_complex_band_gains_are_exact_for_a_gain_and_phase_error_per_band_on_a_linear_plant():
@@ -97,29 +80,23 @@ def test_complex_band_gains_are_exact_for_a_gain_and_phase_error_per_band_on_a_l
     d = search_direction(z, target)
     dy = rig.play(0.1 * d)
     bands = band_lines(n, FS, [0.0, 5.0, 50.0])
-    gains = gains_from_pair(target, dy, np.array([0.1]), np.ones(3), mode="band", band_index=bands,
-                            complex_gain=True)
+    gains = band_gains(np.fft.rfft(target, axis=0), np.fft.rfft(dy, axis=0), float(line_power(dy).sum()),
+                       np.ones(3), bands, np.array([0.1])).gains
     np.testing.assert_allclose(gains, 1.0 / factor[[0, -1]] * np.array([1.0, 1.0]), rtol=5e-3)
-    real = gains_from_pair(target, dy, np.array([0.1]), np.ones(3), mode="band", band_index=bands)
+    real = np.abs(gains) * np.cos(np.angle(gains))                  # the best real gains per band
     from ilc_drivefile.core.signals import relative_rms_error_pct
-    e_complex = relative_rms_error_pct(target, rig.play(apply_gains(d, gains, mode="band", band_index=bands))).max()
-    e_real = relative_rms_error_pct(target, rig.play(apply_gains(d, real, mode="band", band_index=bands))).max()
-    assert e_complex < 2.0 < 0.5 * e_real          # the real gains cannot undo the phase error
+    e_complex = relative_rms_error_pct(target, rig.play(apply_gains(d, gains, bands))).max()
+    e_real = relative_rms_error_pct(target, rig.play(apply_gains(d, real.astype(complex), bands))).max()
+    assert e_complex < 2.0 < 0.5 * e_real          # real gains cannot undo the phase error
 
 
-@pytest.mark.parametrize("variant", [
-    {},
-    {"gain_mode": "band"},
-    {"second_secant": True, "estimating": "adaptive", "initial_estimate": True},
-    {"estimating": "hindsight", "initial_estimate": True},
-    {"estimating": "hindsight", "initial_estimate": True, "gain_mode": "band", "complex_gain": True, "backtrack": True},
-])
+@pytest.mark.parametrize("variant", ["paper", "adaptive", "fast", "complex-band"])
 def test_error_never_increases_between_accepted_iterations_on_a_linear_plant(variant):
     """The theorem of section IV-C: ||e_{k+1}|| <= ||e_k|| with the optimal gain."""
     rig = benign_linear_rig(noise_pct=0.01, seed=4)
     target = road_like_target(seconds=8.0)
     cfg = CampaignConfig(method="qnilc", identification_s=16.0, nfft=256, tolerance_pct=1e-3,
-                         max_iterations=4, qnilc=QnilcOptions(**variant))
+                         max_iterations=4, qnilc=QNILC_PRESETS[variant])
     res = run_campaign(rig, target, cfg, keep_histories=True)
     assert not res.failed, res.stop_reason
     w = 1.0 / np.sqrt(np.mean(target ** 2, axis=0))

@@ -58,7 +58,9 @@ class MisleadingEstimates:
 @pytest.mark.parametrize("safeguard", [True, False])
 def test_the_safeguard_rejects_steps_that_increase_the_error(shared, safeguard):
     target, cfg, est = shared
-    cfg = replace(cfg, qnilc=replace(QNILC_PRESETS["safe"], safeguard=safeguard, max_gain=4.0), max_iterations=5)
+    safe = QNILC_PRESETS["safe"]
+    cfg = replace(cfg, qnilc=replace(safe, safeguard=replace(safe.safeguard, enabled=safeguard),
+                                     gains=replace(safe.gains, max_gain=4.0)), max_iterations=5)
     res = run_campaign(MisleadingEstimates(make_rig(DEFAULT_RIG, seed=1)), target.data, cfg, estimate=est,
                        keep_histories=True)
     totals = [_total(target.data, r.response) for r in res.iterations]

@@ -12,7 +12,8 @@ from ilc_drivefile.core import spectra
 from ilc_drivefile.core.campaign.limits import LimitGuard, largest_scale, within
 from ilc_drivefile.core.frf import FrfEstimate, h1_frf, interpolate_lines, interpolated_matvec
 from ilc_drivefile.core.ilc import apply_lines, broyden_lines, line_matvec, weighted_inner
-from ilc_drivefile.core.stepgains import gains_from_pair
+from ilc_drivefile.core.spectra import line_power
+from ilc_drivefile.core.stepgains import band_gains
 from ilc_drivefile.core.impedance import Impedance, record_impedance
 from ilc_drivefile.core.signals import relative_rms_error_pct
 
@@ -97,22 +98,22 @@ def test_in_band_spectra_and_back_equal_the_whole_record_transforms():
         spectra.inband_spectrum(x, 502)
 
 
-def test_the_spectrum_memo_hits_only_the_same_unchanged_array(monkeypatch):
-    monkeypatch.setattr(spectra, "MEMO_MIN_SIZE", 1)
-    memo = spectra.SpectrumMemo()
-    x = RNG.standard_normal((512, 3))
-    a = spectra.inband_spectrum(x, 40, memo=memo)
-    b = spectra.inband_spectrum(x, 30, memo=memo)
-    assert memo.hits == 1
-    np.testing.assert_array_equal(a[:30], b)
-    x[7, 1] += 1e-9                                   # changed in place: the fingerprint notices
-    c = spectra.inband_spectrum(x, 30, memo=memo)
-    assert memo.hits == 1
-    np.testing.assert_allclose(c, np.fft.rfft(x, axis=0)[:30], rtol=1e-13, atol=1e-12)
-    spectra.inband_spectrum(x, 30, memo=memo, consume=True)
-    assert memo.hits == 2 and memo.get(x, 30) is None
-    y = x.copy()                                      # equal values, another array: not taken
-    assert memo.get(y, 30) is None
+def test_a_pair_makes_each_spectrum_once_and_as_the_record_transforms():
+    from ilc_drivefile.core.campaign import CampaignConfig
+    from ilc_drivefile.core.campaign.context import make_context
+    from ilc_drivefile.core.campaign.pair import Pair
+    target = RNG.standard_normal((900, 3))
+    ctx = make_context(target, CampaignConfig(lead_s=0.5), 256.0)
+    response = RNG.standard_normal((ctx.num_samples, 3))
+    change = RNG.standard_normal((ctx.num_samples, 3))
+    pair = Pair(ctx, ctx.tracking_error(response), change, lines=60)
+    e = ctx.error(response)
+    np.testing.assert_allclose(pair.error_lines(), np.fft.rfft(e, axis=0)[:60], rtol=1e-12, atol=1e-9)
+    assert pair.error_lines() is pair.error_lines()                    # made once
+    wide = pair.change_lines(80)
+    np.testing.assert_array_equal(pair.change_lines(), wide[:60])      # the wider one serves the narrower
+    np.testing.assert_allclose(wide, np.fft.rfft(change, axis=0)[:80], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(pair.target_lines(), np.fft.rfft(ctx.target_ext, axis=0)[:60], rtol=1e-12, atol=1e-9)
 
 
 def _small_impedance(dtype):
@@ -150,32 +151,32 @@ def test_impedance_broyden_in_place_equals_the_copying_update():
     assert not imp.active.any()
 
 
-def _line_gains_reference(error, increment, played, w, band_index, complex_gain):
+def _line_gains_reference(error, increment, played, w, band_index):
     de = np.fft.rfft(increment, axis=0) * w[None, :]
     ee = np.fft.rfft(error, axis=0) * w[None, :]
     nb = int(band_index.max()) + 1
     tot = np.sum(np.abs(de) ** 2)
     sel = band_index >= 0
-    glob = (np.sum(de[sel].conj() * ee[sel]) / np.sum(np.abs(de[sel]) ** 2) if complex_gain
-            else weighted_inner(increment, error, w) / weighted_inner(increment, increment, w))
+    glob = np.sum(de[sel].conj() * ee[sel]) / np.sum(np.abs(de[sel]) ** 2)
     out = []
     for b in range(nb):
         m = band_index == b
         den = np.sum(np.abs(de[m]) ** 2)
-        num = np.sum(de[m].conj() * ee[m]) if complex_gain else np.sum((de[m].conj() * ee[m]).real)
+        num = np.sum(de[m].conj() * ee[m])
         out.append(played * (num / den if den > 1e-6 * tot else glob))
     return np.array(out)
 
 
-@pytest.mark.parametrize("complex_gain", [False, True])
-def test_band_gains_from_per_line_sums_equal_the_full_spectra(complex_gain):
+def test_band_gains_from_per_line_sums_equal_the_full_spectra():
     from ilc_drivefile.core.stepgains import band_lines
     n, fs = 2048, 256.0
     e, dy = RNG.standard_normal((n, 3)), RNG.standard_normal((n, 3))
     w = np.array([1.0, 0.5, 2.0])
     bands = band_lines(n, fs, [0.0, 1.0, 3.0, 8.0, 16.0, 50.0])
-    g = gains_from_pair(e, dy, np.array([0.7]), w, mode="band", band_index=bands, complex_gain=complex_gain)
-    np.testing.assert_allclose(g, _line_gains_reference(e, dy, 0.7, w, bands, complex_gain), rtol=1e-10)
+    lines = int(np.flatnonzero(bands >= 0)[-1]) + 1
+    g = band_gains(np.fft.rfft(e, axis=0)[:lines], np.fft.rfft(dy, axis=0)[:lines], float(line_power(dy) @ w ** 2),
+                   w, bands, np.array([0.7])).gains
+    np.testing.assert_allclose(g, _line_gains_reference(e, dy, 0.7, w, bands), rtol=1e-10)
 
 
 def _largest_scale_reference(current, step, limits):
