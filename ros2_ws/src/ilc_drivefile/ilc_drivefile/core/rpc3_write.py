@@ -223,6 +223,8 @@ def _plan(th: TimeHistory, source: str, data_type: str, time_type: str, full_sca
         over = np.zeros(channels, dtype=np.int64) if limits is None else _over(th.data, (INT_FULL_SCALE + 0.5) * scales)
     else:
         _check_float32(th, source, lower, upper)
+        # the header states the extremes of the data as stored (float32): reproducible wherever the data is
+        lower, upper = lower.astype(np.float32).astype(np.float64), upper.astype(np.float32).astype(np.float64)
         scales = np.ones(channels)
         over = np.zeros(channels, dtype=np.int64) if limits is None else _over(th.data, limits)
     report = ClipReport(source, data_type, tuple(
