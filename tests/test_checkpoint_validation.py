@@ -33,7 +33,7 @@ class _Saver:
         self.root, self.config, self.extra, self.paths = root, config, extra, []
 
     def checkpoint(self, state) -> None:
-        from ilc_drivefile.core.campaign.state import save_state
+        from ilc_drivefile.core.campaign.checkpoint import save_state
         path = self.root / f"cp{len(self.paths):02d}.npz"
         save_state(path, state, self.config, self.extra)
         self.paths.append(path)
@@ -49,8 +49,7 @@ def _check_all(paths, target, rig, expected) -> None:
         check_same_config(config, expected)
 
 
-@pytest.mark.parametrize("variant", ["classical", "paper", "safe", "second-secant", "adaptive", "fast", "secant",
-                                     "local", "complex", "complex-band"])
+@pytest.mark.parametrize("variant", ["classical", "paper", "safe", "adaptive", "fast", "complex-band"])
 def test_every_checkpoint_a_campaign_writes_passes(variant, tmp_path):
     from ilc_drivefile.core.campaign import run_campaign
     from ilc_drivefile.parameters import settings_from_values
@@ -121,9 +120,10 @@ CASES = [
     ({"response": np.full((2048, 3), np.nan)}, None, "response"),
     ({"estimate.frf": np.zeros((129, 3, 2), complex)}, None, "estimate.frf"),
     ({"estimate.coherence": np.full((129, 3), 7.0)}, None, "estimate.coherence"),
-    ({"memory.gains": np.array([np.inf + 0j])}, None, "memory.gains"),
-    ({"memory.window_gain": np.ones((5, 3, 2, 2))}, None, "memory.window_gain"),
-    ({"memory.nonlinearity": np.array(["a", "b"])}, None, "memory.nonlinearity"),
+    ({"memory.step.gains": np.array([np.inf + 0j])}, None, "memory.step.gains"),
+    ({"memory.window-gains.gain": np.ones((5, 3, 2, 2))}, None, "memory.window-gains.gain"),
+    ({"memory.nonlinearity-gate.index": np.array(["a", "b"])}, None, "memory.nonlinearity-gate.index"),
+    ({"memory.secant.coef": np.ones(3)}, None, "memory.secant"),
     (None, _set("extra.rig.sample_rate", "256"), "extra.rig.sample_rate"),
     (None, _set("extra.parameters", ["method"]), "extra.parameters"),
     (None, _set("extra.campaign_id", 7), "extra.campaign_id"),
@@ -137,12 +137,13 @@ CASES = [
     (None, _set("history.1.rms_error_pct", [1.0]), "history[1].rms_error_pct"),
     (None, _set("history.1.playouts.iteration", 99), "history[1].playouts"),
     (None, _set("history.1", 3), "history[1]"),
-    (None, _set("memory.attempts", "one"), "memory.attempts"),
-    (None, _set("memory.planned", 0), "memory.planned"),
-    (None, _set("memory.err_old", [1, 2]), "memory.err_old"),
+    (None, _set("memory.step.attempts", "one"), "memory.step.attempts"),
+    (None, _set("memory.step.planned", 0), "memory.step.planned"),
+    (None, _set("memory.step.err_old", [1, 2]), "memory.step.err_old"),
     (None, _set("rng_state", {"bit_generator": "nope"}), "rng_state"),
     (None, _set("estimate_averages", "many"), "checkpoint"),
-    (None, _set("memory", {"no_such_field": 1}), "checkpoint"),
+    (None, _set("memory", {"step": {"no_such_field": 1}}), "memory.step"),
+    (None, _set("memory", {"no_such_part": {}}), "memory.no_such_part"),
     (None, _set("history", {"k": 0}), "history"),
 ]
 

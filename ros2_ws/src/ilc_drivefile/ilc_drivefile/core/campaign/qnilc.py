@@ -120,6 +120,11 @@ class QnilcStrategy:
         step.plan_direction, step.plan_gains, step.plan_equiv = first.direction, first.gains, first.equivalent
 
     # -- the parts' glue --------------------------------------------------------------------
+    @staticmethod
+    def memory_types(options: QnilcOptions) -> dict[str, type]:
+        """The memory slots a strategy with ``options`` keeps: slot name -> its dataclass."""
+        return {"step": StepMemory, **{o.part: SHAPERS[o.part][1].Memory for o in options.shapers}}
+
     def step_memory(self, state: CampaignState) -> StepMemory:
         return state.memory.slot("step", StepMemory)
 

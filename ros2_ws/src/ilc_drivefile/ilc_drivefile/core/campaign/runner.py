@@ -34,6 +34,11 @@ StopCheck = Callable[[], Optional[str]]
 MIN_LIMIT_SCALE = 0.02
 
 
+def memory_types(config: CampaignConfig) -> dict[str, type]:
+    """The memory slots the strategy of ``config`` keeps (slot name -> its dataclass; none for classical)."""
+    return QnilcStrategy.memory_types(config.qnilc) if config.method == "qnilc" else {}
+
+
 def make_strategy(config: CampaignConfig, ctx: CampaignContext) -> UpdateStrategy:
     """The update strategy of ``config.method``."""
     if config.method == "classical":

@@ -29,7 +29,8 @@ from typing import Any, Optional
 import numpy as np
 
 from .config import CampaignConfig
-from .state import PHASES, PURPOSES, CampaignState
+from .runner import memory_types
+from .state import PHASES, PURPOSES, CampaignState, StrategyMemory
 
 #: dimensions a strategy memory array may have
 MAX_MEMORY_NDIM = 3
@@ -248,8 +249,24 @@ def _default(f: dataclasses.Field) -> Any:
     return None
 
 
-def _check_memory(memory: Any, channels: set[int], longest: Optional[int], where: str = "memory") -> None:
-    """Every field of the strategy memory (a dataclass, walked field by field, nested ones too)."""
+def _check_memory(memory: Any, channels: set[int], longest: Optional[int], where: str = "memory",
+                  slots: Optional[dict[str, type]] = None) -> None:
+    """Every slot of the strategy memory, each walked field by field over its dataclass (a slot
+    read from a checkpoint is first made its part's dataclass, ``slots``: name -> class)."""
+    if isinstance(memory, StrategyMemory):
+        for name in list(memory.slots):
+            cls = (slots or {}).get(name)
+            if slots is not None and cls is None:
+                raise CheckpointError(f"{where}.{name}", "not a part of this campaign's method")
+            value = memory.slots[name]
+            if cls is not None:
+                try:
+                    value = memory.slot(name, cls)
+                except (ValueError, TypeError) as exc:
+                    raise CheckpointError(f"{where}.{name}", str(exc)) from None
+            if not isinstance(value, dict):        # (a slot still as read is checked when its part binds it)
+                _check_memory(value, channels, longest, f"{where}.{name}")
+        return
     if not dataclasses.is_dataclass(memory) or isinstance(memory, type):
         raise CheckpointError(where, f"expected the strategy's memory, got {_type_name(memory)}")
     for f in dataclasses.fields(memory):
@@ -280,7 +297,7 @@ def check_checkpoint(state: CampaignState, config: CampaignConfig, extra: Any) -
     _check_phase(state)
     longest = max([a.shape[0] for a in (state.drive, state.response) if isinstance(a, np.ndarray) and a.ndim]
                   or [0]) or None
-    _check_memory(state.memory, {c for c in (drives, responses) if c}, longest)
+    _check_memory(state.memory, {c for c in (drives, responses) if c}, longest, slots=memory_types(config))
 
 
 # -- the state with the campaign it continues -----------------------------------------------------
