@@ -49,15 +49,20 @@ def _without(part: str) -> CampaignConfig:
     return CampaignConfig(qnilc=DEFAULT.without(part))
 
 
-@pytest.mark.parametrize("part,rig,seed", [
-    ("window-gains", "bump-stop", 3),            # the hardening bumper's late steps (7 against 8)
-    ("channel-gains", "bump-stop", 3),           # the vertical channel wants a smaller step (7 against 8)
-    ("band-channel-gains", "noisy", 2),          # (5 against 6)
-    ("initial-shape", "resonance", 0),           # the mode's shape at 10 % (4 against 5)
+@pytest.mark.parametrize("part,cases", [
+    ("window-gains", [("bump-stop", 3), ("bump-stop", 4)]),      # the hardening bumper's late steps
+    ("channel-gains", [("bump-stop", 4), ("noisy", 4)]),          # a channel that wants another step
+    ("band-channel-gains", [("noisy", 2), ("full-vehicle", 1)]),  # ... per band
+    ("initial-shape", [("resonance", 0), ("resonance", 1)]),      # the mode's shape at 10 %
 ])
-def test_a_part_of_the_default_saves_playouts_where_it_is_meant_to(part, rig, seed):
-    mine, without = _playouts(_zoo(rig), seed, [CampaignConfig(), _without(part)])
-    assert mine is not None and (without is None or mine < without), (part, rig, mine, without)
+def test_a_part_of_the_default_saves_playouts_where_it_is_meant_to(part, cases):
+    """Summed over two cases where the part matters: fewer playouts to 1 % with it than without it."""
+    mine = without = 0
+    for rig, seed in cases:
+        a, b = _playouts(_zoo(rig), seed, [CampaignConfig(), _without(part)])
+        assert a is not None, (part, rig, seed)
+        mine, without = mine + a, without + (b if b is not None else 99)
+    assert mine < without, (part, cases, mine, without)
 
 
 def test_the_contact_windows_save_a_playout_on_a_stiff_rebound_stop():

@@ -97,9 +97,18 @@ def test_error_never_increases_between_accepted_iterations_on_a_linear_plant(var
     target = road_like_target(seconds=8.0)
     cfg = CampaignConfig(method="qnilc", identification_s=16.0, nfft=256, tolerance_pct=1e-3,
                          max_iterations=4, qnilc=QNILC_PRESETS[variant])
-    res = run_campaign(rig, target, cfg, keep_histories=True)
+    from ilc_drivefile.core.campaign.context import make_context
+    ctx = make_context(target, cfg, rig.sample_rate)
+
+    class Accepted:                       # the error over the played record, as the safeguard compares it
+        total: list = []
+
+        def playout_done(self, playout):
+            if playout.purpose in ("initial", "iteration"):
+                self.total.append(ctx.total_error(playout.response))
+    seen = Accepted()
+    res = run_campaign(rig, target, cfg, seen)
     assert not res.failed, res.stop_reason
-    w = 1.0 / np.sqrt(np.mean(target ** 2, axis=0))
-    total = [np.sum(((target - r.response) * w) ** 2) for r in res.iterations]
+    total = seen.total
     assert len(total) >= 3
     assert np.all(np.diff(total) <= 1e-12 * total[0]), total
