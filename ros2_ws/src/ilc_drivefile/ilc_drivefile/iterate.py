@@ -24,7 +24,7 @@ from .core.campaign import CampaignError, CampaignResult, Observer, Observers
 from .core.records import InputError
 from .layout import foxglove_layout
 from .node import IlcNode, ReportPublisher
-from .outputs import IterationDrives, ReportRenderer, RunCheckpoint, rpc_options, write_final
+from .outputs import IterationDrives, ReportRenderer, RunCheckpoint, report_header, rpc_options, write_final
 from .parameters import ParameterError
 from .preparation import Prepared, prepare, rig_identity
 from .recording import CampaignRecording
@@ -133,7 +133,8 @@ def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_ob
                      "response_channels": info.response_channels, "sample_rate": info.sample_rate}}
     if p.continued_from:
         extra["continued_from"] = p.continued_from
-    report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate))
+    report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate),
+                            report_header(run, info, target, s, p.target_sha256))
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out,
                                                                      node.get_logger().record),
                           ReportPublisher(node, list(target.channel_names)),

@@ -90,12 +90,30 @@ class IterationDrives(Observer):
                                  **self.options)
 
 
+def report_header(run: RunDirectory, info: RigInfo, target: TimeHistory, settings: Optional[IterateSettings],
+                  target_sha256: str = "") -> dict[str, Any]:
+    """What the report's head names: date, rig (model, kernel), target and its sha256, preset, version."""
+    from datetime import datetime, timezone
+    from importlib import metadata
+    try:
+        version = metadata.version("ilc_drivefile")
+    except metadata.PackageNotFoundError:
+        version = "?"
+    return {"date": datetime.now(timezone.utc).astimezone().isoformat(timespec="seconds"), "run": run.path.name,
+            "rig": info.name, "model": info.model, "kernel": info.kernel, "sample_rate": info.sample_rate,
+            "target": target.source, "target_sha256": target_sha256,
+            "variant": settings.variant if settings is not None and settings.config.method == "qnilc" else "",
+            "version": version}
+
+
 def write_report_into(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo,
-                      keep: tuple[str, ...] = ()) -> dict[str, Any]:
+                      keep: tuple[str, ...] = (), header: Optional[dict[str, Any]] = None) -> dict[str, Any]:
     """The report's figures and report.md; a figure that fails must not lose the run."""
+    limits = info.drive_limits if info.drive_limits.size == len(info.drive_channels) else None
     try:
         rep = write_report(run.path, result, target.data, info.sample_rate, list(target.channel_names),
-                           list(target.units), list(info.drive_channels), list(info.drive_units), keep=keep)
+                           list(target.units), list(info.drive_channels), list(info.drive_units), keep=keep,
+                           header=header, drive_limits=limits)
     except OutputError:
         raise
     except Exception as exc:  # matplotlib failing on a figure
@@ -116,8 +134,10 @@ class ReportRenderer(Observer):
     worker draws until :meth:`final` (matplotlib is not thread-safe).
     """
 
-    def __init__(self, run: RunDirectory, target: TimeHistory, info: RigInfo, result: CampaignResult) -> None:
+    def __init__(self, run: RunDirectory, target: TimeHistory, info: RigInfo, result: CampaignResult,
+                 header: Optional[dict[str, Any]] = None) -> None:
         self.run, self.target, self.info = run, target, info
+        self.header = header
         self.snapshot = result                       # iterations without histories, but the last
         self._pending: Optional[CampaignResult] = None
         self._cond = threading.Condition()
@@ -153,7 +173,7 @@ class ReportRenderer(Observer):
                     return
                 snap, self._pending, self._busy = self._pending, None, True
             try:
-                self.fields = write_report_into(self.run, snap, self.target, self.info, self.keep)
+                self.fields = write_report_into(self.run, snap, self.target, self.info, self.keep, self.header)
                 self.rendered = (len(snap.iterations), snap.total_playouts)
                 if snap.estimate is not None:
                     self.keep = ("frf_magnitude", "frf_phase")   # the estimate is fixed once identified
@@ -185,7 +205,7 @@ class ReportRenderer(Observer):
             self.run.remove_temporaries()
             return {**self.fields, "report_iterations": self.rendered[0] if self.rendered else 0}
         self._thread.join(timeout=1.0)
-        return write_report_into(self.run, result, self.target, self.info, self.keep)
+        return write_report_into(self.run, result, self.target, self.info, self.keep, self.header)
 
 
 def write_final(run: RunDirectory, result: CampaignResult, target: TimeHistory, info: RigInfo,

@@ -7,11 +7,15 @@
 * ``convergence.png``: relative RMS error (eq 39) per channel against iteration, tolerance line;
 * ``target_vs_response.png``, ``error.png``, ``psd.png``: target and response of the last
   accepted iteration, their difference, their Welch PSDs;
-* ``damage.png``: rainflow pseudo-damage ratio response/target per channel (S-N slope m);
+* ``damage.png``: rainflow pseudo-damage ratio (S-N slope m) and peak ratio response/target per
+  channel, each with its sign-off band where the campaign set one;
+* ``drive_limits.png``: the final drive per channel against the rig's drive limits;
 
-and writes ``report.md`` (:mod:`.markdown`) linking them, with the numbers. Every file is
-written atomically. It returns ``{"report": {...}}`` for summary.json: the figure files, the
-final errors and the damage ratios.
+and writes ``report.md`` (:mod:`.markdown`) linking them, with the numbers: a header (date, rig
+and kernel, target file and sha256, method and options, project version) and the sign-off
+table (:mod:`.signoff`). Every file is written atomically. It returns ``{"report": {...}}`` for
+summary.json: the figure files, the final errors, the damage ratios, the header and the
+sign-off rows.
 """
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ from ..core.atomic import atomic_write_bytes, atomic_write_text
 from ..core.damage import pseudo_damage
 from . import figures as fig
 from .markdown import FIGURES, report_markdown
+from .signoff import drive_rows, peak_ratios, signoff_rows
 
 __all__ = ["FIGURES", "write_report"]
 
@@ -57,13 +62,30 @@ def _damage(r: np.ndarray, y: np.ndarray, names, slope_m: float, k: int) -> tupl
         for c in range(r.shape[1])}}, ratio
 
 
+def _tolerances(result, channels: int) -> np.ndarray:
+    cfg = result.config
+    try:
+        return np.asarray(cfg.signoff.tolerances(cfg.tolerance_pct, channels), dtype=np.float64)
+    except (AttributeError, ValueError):
+        return np.full(channels, float(cfg.tolerance_pct))
+
+
+def _bands(result) -> tuple[Optional[tuple[float, float]], Optional[tuple[float, float]]]:
+    so = getattr(result.config, "signoff", None)
+    return getattr(so, "peak_ratio_band", None), getattr(so, "damage_ratio_band", None)
+
+
 def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channel_names: Sequence[str],
                  units: Sequence[str], drive_channels: Sequence[str], drive_units: Sequence[str],
-                 slope_m: float = 5.0, keep: Sequence[str] = ()) -> dict[str, Any]:
+                 slope_m: float = 5.0, keep: Sequence[str] = (), header: Optional[dict[str, Any]] = None,
+                 drive_limits: Optional[np.ndarray] = None) -> dict[str, Any]:
     """Draw the figures and write report.md into ``run_dir``; returns ``{"report": {...}}``.
 
     ``keep``: figure keys (e.g. the FRF's, which do not change during a campaign) whose PNG
-    already in ``run_dir`` is kept instead of drawn again.
+    already in ``run_dir`` is kept instead of drawn again. ``header``: what the report's head
+    names (date, rig, kernel, target, target_sha256, version; :func:`.markdown.header_lines`).
+    ``drive_limits``: the rig's drive limit per drive channel, for the final drive's figure and
+    table.
     """
     run_dir = Path(run_dir)
     fs, names, units = float(sample_rate), list(channel_names), list(units)
@@ -84,14 +106,18 @@ def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channe
             save(key, fig.frf(est, band, names, units, list(drive_channels), list(drive_units), phase=phase))
     else:
         notes.append("no FRF: the identification did not complete")
+    nch = target.shape[1] if target.ndim == 2 else len(names)
+    tolerances = _tolerances(result, nch)
     if result.iterations:
         ks = [r.iteration for r in result.iterations]
         errors = np.array([r.rms_error_pct for r in result.iterations])
-        save("convergence", fig.convergence(ks, errors, names, result.config.tolerance_pct,
+        save("convergence", fig.convergence(ks, errors, names, tolerances,
                                             f"{result.config.method}: {result.stop_reason}"))
     else:
         notes.append("no iteration completed")
     damage: dict[str, Any] = {}
+    rows: list[dict[str, Any]] = []
+    drives: list[dict[str, Any]] = []
     k, y, errs = final_response(result)
     if y is not None:
         n = min(y.shape[0], target.shape[0])
@@ -107,11 +133,22 @@ def write_report(run_dir, result, target: np.ndarray, sample_rate: float, channe
         save("error", fig.error(t, rs - ys, ns, us, es))
         save("psd", fig.psd(rs, ys, fs, ns, us))
         damage, ratio = _damage(r, y, names, slope_m, k)
-        save("damage", fig.damage(ratio, names, slope_m, k))
+        peaks = peak_ratios(y, r)
+        peak_band, damage_band = _bands(result)
+        save("damage", fig.damage(ratio, names, slope_m, k, peaks, damage_band, peak_band))
+        rows = signoff_rows(names, errs, tolerances, peaks, ratio, peak_band, damage_band)
+    u = getattr(result, "final_drive", None)
+    if u is not None and np.size(u):
+        u = np.asarray(u, dtype=np.float64)
+        drives = drive_rows(list(drive_channels), list(drive_units), u, drive_limits)
+        save("drive_limits", fig.drive_limits(np.arange(u.shape[0]) / fs, u, list(drive_channels),
+                                              list(drive_units), drive_limits, k))
     final = None
     if errs is not None:
         final = {"iteration": k, "rms_error_pct": {fig.name(names, c): _num(v) for c, v in enumerate(errs)},
                  "max_rms_error_pct": _num(np.max(errs))}
-    atomic_write_text(run_dir / "report.md", report_markdown(result, names, figures, damage, notes))
+    atomic_write_text(run_dir / "report.md", report_markdown(result, names, figures, damage, notes, header or {},
+                                                             rows, drives, k))
     return {"report": {"markdown": "report.md", "figures": figures, "final": final,
-                       "pseudo_damage": damage or None, "notes": notes}}
+                       "pseudo_damage": damage or None, "notes": notes, "header": header or {},
+                       "signoff": rows or None, "drive": drives or None}}

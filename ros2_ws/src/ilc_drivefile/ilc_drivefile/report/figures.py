@@ -140,19 +140,25 @@ def frf(est, band: tuple[float, float], names, units, dnames, dunits, *, phase: 
     return png(fig)
 
 
-def convergence(ks: Sequence[int], errors: np.ndarray, names, tolerance_pct: float, title: str) -> bytes:
-    """Relative RMS error per channel against the iteration number, with the tolerance."""
+def convergence(ks: Sequence[int], errors: np.ndarray, names, tolerance_pct, title: str) -> bytes:
+    """Relative RMS error per channel against the iteration number, with the tolerance (one line,
+    or each channel's in its colour when the channels have tolerances of their own)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    tol = np.broadcast_to(np.asarray(tolerance_pct, dtype=np.float64), (errors.shape[1],))
+    own = bool(np.ptp(tol) > 0)
     for c in range(errors.shape[1]):
-        ax.semilogy(ks, errors[:, c], "o-", label=name(names, c), ms=4)
-    ax.axhline(tolerance_pct, color="k", ls="--", lw=0.8, label="tolerance")
+        line, = ax.semilogy(ks, errors[:, c], "o-", label=name(names, c), ms=4)
+        if own:
+            ax.axhline(tol[c], color=line.get_color(), ls="--", lw=0.8)
+    if not own:
+        ax.axhline(tol[0], color="k", ls="--", lw=0.8, label="tolerance")
     ax.set_xlabel("iteration k (0 = initial drive)")
     ax.set_ylabel("relative RMS error, %")
     ax.set_xticks(list(ks))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8 if errors.shape[1] <= 8 else 6, ncol=1 if errors.shape[1] <= 8 else 3)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title + (" (dashed: each channel's tolerance)" if own else ""), fontsize=9)
     fig.tight_layout()
     return png(fig)
 
@@ -214,16 +220,59 @@ def psd(r: np.ndarray, y: np.ndarray, fs: float, names, units) -> bytes:
     return png(fig)
 
 
-def damage(ratio: np.ndarray, names, slope_m: float, iteration: int) -> bytes:
-    """Rainflow pseudo-damage ratio response/target per channel."""
-    plt = pyplot()
-    nch = len(ratio)
-    fig, ax = plt.subplots(figsize=(5.5, 3.2))
-    ax.bar([name(names, c) for c in range(nch)], np.nan_to_num(ratio), color="C2")
+def _ratio_bars(ax, values: np.ndarray, names, band, ylabel: str, title: str, color: str) -> None:
+    """Bars of a ratio per channel, 1 dashed, the sign-off band shaded; a bar outside it in red."""
+    nch = len(values)
+    v = np.nan_to_num(values)
+    outside = [band is not None and not (band[0] <= values[c] <= band[1]) for c in range(nch)]
+    ax.bar([name(names, c) for c in range(nch)], v, color=["C3" if o else color for o in outside])
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    if band is not None:
+        ax.axhspan(band[0], band[1], color="C2", alpha=0.15, zorder=-1, label=f"sign-off band {band[0]:g}-{band[1]:g}")
+        ax.legend(fontsize=7, loc="lower right")
     for c in range(nch):
-        ax.annotate(f"{ratio[c]:.3f}", (c, np.nan_to_num(ratio[c])), ha="center", va="bottom", fontsize=8)
-    ax.set_ylabel(f"pseudo-damage ratio (m = {slope_m:g})")
-    ax.set_title(f"rainflow pseudo-damage response/target, iteration {iteration}", fontsize=9)
+        ax.annotate(f"{values[c]:.3f}", (c, v[c]), ha="center", va="bottom", fontsize=7)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.set_title(title, fontsize=9)
+    ax.tick_params(labelsize=7, axis="x", rotation=30 if nch > 6 else 0)
+
+
+def damage(ratio: np.ndarray, names, slope_m: float, iteration: int, peak_ratio=None, damage_band=None,
+           peak_band=None) -> bytes:
+    """Rainflow pseudo-damage ratio and peak ratio response/target per channel, each with its band."""
+    plt = pyplot()
+    panels = 1 if peak_ratio is None else 2
+    fig, axes = plt.subplots(panels, 1, figsize=(6.0, 3.0 * panels), squeeze=False)
+    _ratio_bars(axes[0, 0], np.asarray(ratio, dtype=np.float64), names, damage_band,
+                f"pseudo-damage ratio (m = {slope_m:g})", f"rainflow pseudo-damage response/target, iteration "
+                f"{iteration}", "C2")
+    if peak_ratio is not None:
+        _ratio_bars(axes[1, 0], np.asarray(peak_ratio, dtype=np.float64), names, peak_band,
+                    "peak ratio max|y| / max|r|", f"peak ratio response/target, iteration {iteration}", "C0")
     fig.tight_layout()
+    return png(fig)
+
+
+def drive_limits(t: np.ndarray, u: np.ndarray, names, units, limits, iteration) -> bytes:
+    """The final drive per channel (as played) against the rig's drive limit of that channel."""
+    shown = list(range(min(u.shape[1], MAX_CHANNELS)))
+    fig, axes = _channels_figure(len(shown))
+    lim = np.asarray(limits, dtype=np.float64) if limits is not None else np.zeros(0)
+    for i, c in enumerate(shown):
+        ax = axes[i, 0]
+        ax.plot(*envelope(t, u[:, c]), color="C0", lw=0.7)
+        peak = float(np.max(np.abs(u[:, c]))) if u.shape[0] else 0.0
+        if c < lim.size and lim[c] > 0:
+            for sign in (1, -1):
+                ax.axhline(sign * lim[c], color="C3", lw=0.9, ls="--")
+            what = f"peak {peak:.4g} = {100 * peak / lim[c]:.1f} % of the limit {lim[c]:.4g}"
+        else:
+            what = f"peak {peak:.4g} (no limit published)"
+        ax.set_ylabel(f"{name(names, c)} [{unit(units, c)}]", fontsize=8)
+        ax.set_title(f"{name(names, c)}: {what}", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[-1, 0].set_xlabel("s (as played: lead-in, target, lead-out)")
+    fig.suptitle(f"final drive (iteration {iteration}) against the rig's drive limits"
+                 + ("" if len(shown) == u.shape[1] else f" ({len(shown)} of {u.shape[1]} channels)"), fontsize=9)
+    _grid(fig, hspace=0.6)
     return png(fig)
