@@ -56,8 +56,10 @@ def test_the_report_is_a_sign_off_sheet(outdir):
     run = outdir["bands"]
     text = (run / "report.md").read_text()
     summary = json.loads((run / "summary.json").read_text())
+    from ilc_drivefile.core.campaign import QNILC_PRESETS
+    options = json.dumps(QNILC_PRESETS["complex-band"].as_dict(), sort_keys=True, default=str)
     for needle in ("- date: ", "- rig: **inprocess**", "- target: `", "sha256 `", "- method: **qnilc** `complex-band`",
-                   "\"initial_shape\": 0.4", "- ilc_drivefile 0.1.0", "## Sign-off (iteration 2): **FAIL**",
+                   f"options `{options}`", "- ilc_drivefile 0.1.0", "## Sign-off (iteration 2): **FAIL**",
                    "| 0.8–1.25 |", "| 0.99999–1.00001 |", "### Final drive against the rig's limits",
                    "![final drive per channel against the rig's drive limits](drive_limits.png)"):
         assert needle in text, needle
