@@ -60,6 +60,13 @@ SHUTDOWN_ACK_S: float = 2.0
 CHUNK_IDLE_S = 30.0
 
 
+#: after its start the rig repeats its status this often, a few times (EARLY_STATUSES), whatever its
+#: period: a client that matches the new status writer late gets the news of a restart (a new
+#: instance id) from them at once rather than a whole status period later, s
+EARLY_STATUS_S = 0.5
+EARLY_STATUSES = 4
+
+
 def stall_limit(status_period_s: float) -> float:
     """How long this process may stall before a drive in flight is stale, s: past three status periods
     (the client's dead verdict, at least 1 s) by a second."""
@@ -123,6 +130,8 @@ class RigSimNode(Node):
         self.srv_reset = self.create_service(Trigger, qos.RESET_SERVICE, self._on_reset)
         self.srv_abort = self.create_service(Trigger, ABORT_SERVICE, self._on_abort)
         self.timer = self.create_timer(self.settings.status_period_s, self._publish_status)
+        self._early = 0
+        self.early_timer = self.create_timer(EARLY_STATUS_S, self._early_status)
         self._publish_status()
         self.get_logger().info(
             f"rig {self.rig_name!r} ready: model {model.name!r}, kernel {self.backend}; drives "
@@ -184,6 +193,12 @@ class RigSimNode(Node):
                         KeyValue(key="playouts_completed", value=str(status.playouts_completed)),
                         KeyValue(key="sample_rate", value=f"{status.sample_rate:g}")])
             self.pub_diag.publish(DiagnosticArray(header=status.header, status=[diag]))
+
+    def _early_status(self) -> None:
+        self._publish_status()
+        self._early += 1
+        if self._early >= EARLY_STATUSES:
+            self.early_timer.cancel()
 
     def _on_state(self, st: RigState) -> None:
         self._publish_status(st)
