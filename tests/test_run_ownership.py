@@ -91,7 +91,11 @@ def test_two_concurrent_resumes_one_refused_naming_the_holder_and_the_record_is_
         assert first.proc.poll() is None, "".join(first.out + first.err)
         time.sleep(0.05)                                  # the first owns the directory now
     second = run_iterate(domain, f"resume:={run}", "rig_namespace:=/rig_b", "rig_timeout_s:=20.0")
+    listed = subprocess.run([executable("ilc_drivefile", "runs"), "list", str(run.parent)], capture_output=True,
+                            text=True, timeout=60)
     assert first.proc.poll() is None, "the first resume ended before the second was refused"
+    row = next(ln for ln in listed.stdout.splitlines() if ln.startswith(run.name))
+    assert " running " in f" {row} ", listed.stdout              # its old summary.json is not believed
     code = first.finish()
     assert code == 1, "".join(first.out + first.err)      # the iteration limit (tolerance unreachable)
     (line,) = error_lines(second.stdout + second.stderr)

@@ -41,6 +41,7 @@ def outdir(tmp_path_factory):
     lg.close(result)
     run_dir.write_json("summary.json", summary_dict(result, rig="linear", channel_names=rig.response_channels,
                                                     parameters={"method": "classical"}, target_source="test"))
+    run_dir.release()                        # the run is over (iterate's end releases its lock)
     crashed = root / "20000101-000000"
     crashed.mkdir()
     data = (run / "campaign.mcap").read_bytes()

@@ -75,12 +75,16 @@ def list_runs(root: Path) -> list[Path]:
 
 def load_summary(run: Path) -> Optional[dict[str, Any]]:
     """The run's summary.json, unless the run has gone on since it was written (a resumed campaign
-    keeps its previous summary until it writes its own: its checkpoint is then newer)."""
+    keeps its previous summary until it writes its own: its checkpoint is then newer, and its lock
+    is held while it runs)."""
+    from .runlock import is_locked
     try:
         value = json.loads((run / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    return value if isinstance(value, dict) and not summary_superseded(run) else None
+    if not isinstance(value, dict) or summary_superseded(run) or is_locked(run):
+        return None
+    return value
 
 
 def summary_superseded(run: Path) -> bool:
