@@ -176,7 +176,8 @@ def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRender
         except OSError:
             pass
         run.remove_temporaries()
-        error(err, f"{exc}; the run in {run.path} is incomplete (no summary.json)", log)
+        what = "no new summary.json; the previous one is out of date" if p.resume_dir else "no summary.json"
+        error(err, f"{exc}; the run in {run.path} is incomplete ({what})", log)
         return ExitCode.OUTPUT
     if result.failure is not None:
         error(err, f"campaign stopped: {result.stop_reason}; {len(result.iterations)} completed iterations "

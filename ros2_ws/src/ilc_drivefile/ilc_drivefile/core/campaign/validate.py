@@ -378,3 +378,14 @@ def check_same_config(stored: CampaignConfig, expected: CampaignConfig) -> None:
         if a.get(key) != b.get(key):
             raise CheckpointError(f"config.{key}", f"{a.get(key)!r:.60} differs from {b.get(key)!r:.60}, what the "
                                   "checkpoint's parameters make (written by another version, or edited)")
+
+
+def validate_checkpoint(state: CampaignState, config: CampaignConfig, extra: Any,
+                        facts: Optional[CampaignFacts] = None, expected: Optional[CampaignConfig] = None) -> None:
+    """Every check of this module at once: with itself, with the campaign ``facts`` describe (when
+    given) and with the configuration its parameters make (``expected``, when given)."""
+    check_checkpoint(state, config, extra)
+    if facts is not None:
+        check_checkpoint_against(state, config, facts)
+    if expected is not None:
+        check_same_config(config, expected)
