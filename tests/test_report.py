@@ -143,3 +143,15 @@ def test_progress_shows_percentage_and_time_left_then_clears():
     p.close()
     text = out.getvalue()
     assert "%" in text and text.endswith("\r")                        # the line was wiped at the end
+
+
+@pytest.mark.parametrize("n,nper", [(5376, 1024), (1000, 256), (777, 777), (4097, 513)])
+def test_the_psd_figure_welch_is_scipy_welch(n, nper):
+    """The report's numpy Welch PSD (no scipy.signal import in the campaign's process) equals scipy's."""
+    from scipy.signal import welch as scipy_welch
+    from ilc_drivefile.report.figures import welch
+    x = np.random.default_rng(n).standard_normal(n) * 300.0 + 12.0
+    f, p = welch(x, 256.0, nper)
+    fs, ps = scipy_welch(x, fs=256.0, nperseg=nper)
+    np.testing.assert_allclose(f, fs, rtol=1e-12)
+    np.testing.assert_allclose(p, ps, rtol=1e-10, atol=1e-14 * ps.max())

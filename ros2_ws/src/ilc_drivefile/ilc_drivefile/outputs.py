@@ -125,9 +125,21 @@ def write_report_into(run: RunDirectory, result: CampaignResult, target: TimeHis
     return rep
 
 
+#: after each drawing the report worker rests this many times as long as the drawing took
+REPORT_REST = 1.0
+
+
+def drawn_key(result: CampaignResult) -> tuple:
+    """What a drawn report shows of a result: its iterations, playouts and how it ended."""
+    return (len(result.iterations), result.total_playouts, result.stop_reason, bool(result.converged),
+            result.failure is None)
+
+
 class ReportRenderer(Observer):
     """Keeps report.md and its figures current: redrawn in a worker thread after the
-    identification and after every accepted iteration, while the rig plays the next drive.
+    identification and after every accepted iteration, while the rig plays the next drive (the
+    latest state only, and after a rest as long as the last drawing took: at most half the time
+    drawing when playouts are short).
 
     So a campaign stopped by a signal has its report already (the 2 s of a clean stop are
     not spent drawing), and a long campaign's report can be read while it runs. Only this
@@ -143,7 +155,7 @@ class ReportRenderer(Observer):
         self._cond = threading.Condition()
         self._busy = False
         self._closed = False
-        self.rendered: Optional[tuple[int, int]] = None   # (iterations, playouts) of the report on disk
+        self.rendered: Optional[tuple] = None       # drawn_key of the report on disk
         self.fields: dict[str, Any] = {}
         self.keep: tuple[str, ...] = ()               # figures already drawn that cannot change
         self._thread = threading.Thread(target=self._work, name="report", daemon=True)
@@ -165,46 +177,58 @@ class ReportRenderer(Observer):
             self._cond.notify_all()
 
     def _work(self) -> None:
+        rest_until = 0.0
         while True:
             with self._cond:
-                while self._pending is None and not self._closed:
-                    self._cond.wait()
+                while not self._closed and (self._pending is None or time.monotonic() < rest_until):
+                    self._cond.wait(None if self._pending is None else max(0.0, rest_until - time.monotonic()))
                 if self._pending is None:
                     return
                 snap, self._pending, self._busy = self._pending, None, True
+            t0 = time.monotonic()
             try:
                 self.fields = write_report_into(self.run, snap, self.target, self.info, self.keep, self.header)
-                self.rendered = (len(snap.iterations), snap.total_playouts)
+                self.rendered = drawn_key(snap)
                 if snap.estimate is not None:
                     self.keep = ("frf_magnitude", "frf_phase")   # the estimate is fixed once identified
             except OutputError as exc:
                 self.fields = {"report_error": str(exc)}
             finally:
+                # rest as long as the drawing took: when playouts come faster than the report is drawn
+                # (seconds-long records), the campaign is not slowed by drawings that the next
+                # iteration supersedes at once; a 30-minute playout still sees every iteration drawn
+                rest_until = time.monotonic() + REPORT_REST * (time.monotonic() - t0)
                 with self._cond:
                     self._busy = False
                     self._cond.notify_all()
 
-    def _stop_worker(self, timeout_s: float) -> bool:
-        """Let the worker finish its job and end; False if it is still drawing after the timeout."""
+    def _stop_worker(self, timeout_s: float, drain: bool = False) -> bool:
+        """Let the worker finish its job (``drain``: and the one waiting) and end; False if it is
+        still drawing after the timeout."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
             self._closed = True
-            self._pending = None
+            if not drain:
+                self._pending = None
             self._cond.notify_all()
-            while self._busy and time.monotonic() < deadline:
+            while (self._busy or self._pending is not None) and time.monotonic() < deadline:
                 self._cond.wait(0.05)
-            return not self._busy
+            return not self._busy and self._pending is None
 
     def final(self, result: CampaignResult, quick: bool) -> dict[str, Any]:
         """The report of the finished campaign. ``quick`` (a stop by a signal): keep what is drawn if it
-        shows the last iteration; otherwise (or when a normal end) draw it now."""
-        idle = self._stop_worker(0.3 if quick else 600.0)
+        shows the last iteration. Otherwise the worker first draws what it was given; when that is this
+        very result (a converged campaign: its last iteration), the report on disk is the final one
+        and is not drawn a second time; else it is drawn now."""
+        idle = self._stop_worker(0.3 if quick else 600.0, drain=not quick)
         up_to_date = self.rendered is not None and self.rendered[0] == len(result.iterations)
         if quick and (up_to_date or not idle):
             # the worker may still be drawing a superseded figure: its temporary file goes
             self.run.remove_temporaries()
             return {**self.fields, "report_iterations": self.rendered[0] if self.rendered else 0}
         self._thread.join(timeout=1.0)
+        if idle and self.rendered == drawn_key(result) and "report_error" not in self.fields:
+            return self.fields
         return write_report_into(self.run, result, self.target, self.info, self.keep, self.header)
 
 

@@ -37,13 +37,15 @@ from .rig_info import (RigAborted, RigError, RigInfo, RigSilent, RigTripped, _no
 from .rig_watch import (CLIENT_STALL_S, LEASE_PERIOD_S, SILENT_MIN_S, SILENT_PERIODS, Heartbeat, InFlight,  # noqa: F401
                         StatusSeen, fresh, lease_for)
 
-#: how long after the first rig is seen the graph is watched for a second one, s (1 s was too
-#: short: on a loaded 2-core machine the second of two running rigs appeared later than that, and
-#: the campaign ran on the first instead of asking which; 3 s, Fast DDS's default participant
-#: announcement period, still lost that race in 2 of 8 runs when a participant missed the initial
-#: announcement burst and was found only at the next periodic one; 5 s: 0 of 8; driving the wrong
-#: rig costs more than a few seconds)
+#: how long after this process joined the graph (the rig client was made) it is watched for a second
+#: rig before the only one seen is taken, s. Discovery needs this much: a participant that misses
+#: the initial announcement burst is found at the next periodic one (Fast DDS: every 3 s); measured
+#: from the first rig seen, 1 s lost the race on a loaded 2-core machine, 3 s lost it in 2 of 8 runs,
+#: 5 s in none. Counted from the join, not from the first sighting, so the watch overlaps the start
+#: of iterate and of a rig started with it (the demo) instead of adding 5 s after the rig appears.
 DISCOVERY_GRACE_S = 5.0
+#: and at least this long after the first rig was seen, s
+DISCOVERY_SETTLE_S = 0.5
 #: a response in pieces none of which arrived for this long is incomplete (the drive is retried), s
 PIECE_IDLE_S = 30.0
 
@@ -65,6 +67,7 @@ class RosRig:
         self.retries = int(retries)
         self.on_result = on_result
         self.stop = stop or (lambda: None)
+        self.joined = time.monotonic()             # when discovery started (the node is on the graph)
         self._cond = threading.Condition()
         self._results: dict[str, PlayoutResult] = {}
         self._statuses: dict[str, RigStatus] = {}
@@ -139,7 +142,8 @@ class RosRig:
             if len(found) > 1:
                 raise RigError(f"{len(found)} rigs visible, in namespaces {', '.join(repr(f or '/') for f in found)}: "
                                "choose one with rig_namespace:=<namespace>")
-            if found and (now - first_seen >= DISCOVERY_GRACE_S or now >= deadline):
+            if found and ((now - self.joined >= DISCOVERY_GRACE_S and now - first_seen >= DISCOVERY_SETTLE_S)
+                          or now >= deadline):
                 return found[0]
             if now >= deadline:
                 raise RigError(f"no rig: no {STATUS_TOPIC} topic on the graph within the timeout "
@@ -159,7 +163,7 @@ class RosRig:
                 if not self.rig_name and len(names) > 1:
                     raise RigError(f"{len(names)} rigs share the namespace {self.connected_namespace or '/'!r}: "
                                    f"{', '.join(map(repr, names))}; choose one with rig_name:=<name>")
-                if not self.rig_name and names and (now - first >= min(DISCOVERY_GRACE_S, 0.5) or now >= deadline):
+                if not self.rig_name and names and (now - first >= DISCOVERY_SETTLE_S or now >= deadline):
                     publishers = self.node.count_publishers(self.topic(STATUS_TOPIC))
                     if publishers > 1:
                         raise RigError(f"{publishers} rigs publish {self.topic(STATUS_TOPIC)} under the one name "
