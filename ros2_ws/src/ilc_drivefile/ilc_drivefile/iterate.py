@@ -268,6 +268,16 @@ def _check_params_files(files: list[str], args: list[str], err: TextIO) -> bool:
     return True
 
 
+def _warm_imports() -> None:
+    """Import what the report worker draws with (matplotlib, 0.5-1 s) while the rig is being found,
+    so its first drawing does not take the interpreter from the campaign's first playouts."""
+    try:
+        from .report import figures
+        figures.pyplot()
+    except Exception:     # the worker imports it again and reports what fails
+        pass
+
+
 def _main(argv: Optional[list[str]] = None) -> int:
     from rig_contract.rosargs import init, split_args
     args = list(sys.argv if argv is None else argv)
@@ -296,6 +306,7 @@ def _main(argv: Optional[list[str]] = None) -> int:
             error(err, exc, EchoLogger(rclpy.logging.get_logger("ilc_drivefile"), echo=False))
             return ExitCode.BAD_INPUT
         stop.on_request(node.rig.wake)
+        threading.Thread(target=_warm_imports, name="iterate-imports", daemon=True).start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin = threading.Thread(target=executor.spin, name="iterate-spin", daemon=True)
