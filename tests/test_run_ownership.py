@@ -157,30 +157,41 @@ def test_a_symlinked_record_is_never_written_through(lab):
     assert snapshot(run) == listing and (run / "campaign.mcap").is_symlink()
 
 
-@pytest.mark.parametrize("kind", ["directory", "file", "dangling link"])
-def test_latest_whatever_is_in_its_place(lab, tmp_path, kind):
+@pytest.mark.parametrize("kind", ["directory", "file"])
+def test_latest_taken_by_a_file_or_a_directory_is_refused_naming_it(lab, tmp_path, kind):
     out_dir = tmp_path / "runs"
     out_dir.mkdir()
     latest = out_dir / "latest"
     if kind == "directory":
         latest.mkdir()
         (latest / "mine.txt").write_text("keep me")
-    elif kind == "file":
-        latest.write_text("keep me")
     else:
-        latest.symlink_to("20000101-000000")
-    out = run_iterate(lab["domain"], *CAMPAIGN, "max_iterations:=1", f"target_file:={lab['target']}",
-                      f"output_dir:={out_dir}", "rig_namespace:=/rig_b")
-    names = sorted(p.name for p in out_dir.iterdir())
-    if kind == "dangling link":
-        assert out.returncode == 1, out.stderr                      # the iteration limit: a complete run
-        assert latest.is_symlink() and (latest / "summary.json").is_file()
-        assert len(names) == 2 and not any(n.startswith(".latest") for n in names)
-        return
+        latest.write_text("keep me")
+    out = run_iterate(lab["domain"], *CAMPAIGN, f"target_file:={lab['target']}", f"output_dir:={out_dir}",
+                      "rig_namespace:=/rig_b")
     (line,) = error_lines(out.stdout + out.stderr)
     assert out.returncode == 4 and str(latest) in line and kind in line, out.stderr
-    assert names == ["latest"]                                      # no run directory, no stray link
+    assert sorted(p.name for p in out_dir.iterdir()) == ["latest"]   # no run directory, no stray link
     assert (latest / "mine.txt" if kind == "directory" else latest).read_text() == "keep me"
+
+
+def test_a_dangling_latest_is_replaced_and_a_failed_create_leaves_no_debris(tmp_path, monkeypatch):
+    from ilc_drivefile.core.atomic import OutputError
+    from ilc_drivefile.rundir import RunDirectory
+    latest = tmp_path / "latest"
+    latest.symlink_to("20000101-000000")
+    run = RunDirectory.create(tmp_path)
+    run.release()
+    assert latest.resolve() == run.path.resolve() and (run.path / ".lock").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["latest", run.path.name])
+
+    def refuse(src, dst):
+        raise PermissionError(13, "Permission denied", str(dst))
+
+    monkeypatch.setattr(os, "replace", refuse)                       # pointing latest fails
+    with pytest.raises(OutputError):
+        RunDirectory.create(tmp_path / "other")
+    assert sorted(p.name for p in (tmp_path / "other").iterdir()) == []   # no run directory, no .latest-NNNN
 
 
 def test_a_resume_on_another_rig_is_refused_unless_told_to_continue_on_it(tmp_path):
@@ -190,9 +201,10 @@ def test_a_resume_on_another_rig_is_refused_unless_told_to_continue_on_it(tmp_pa
     from ilc_drivefile.core.files import read_time_history
     from ilc_drivefile.runs_cli import find_drive
     domain = next_domain_id()
+    # in a namespace, named by their models: iterate is told where the rig is (no discovery grace)
     params = ("identification_s:=16.0", "nfft:=256", "max_iterations:=1", "tolerance_pct:=0.0001",
-              f"output_dir:={tmp_path / 'runs'}", "rig_timeout_s:=20.0")
-    rig = Rig(domain, "rig:=suspension")
+              f"output_dir:={tmp_path / 'runs'}", "rig_timeout_s:=20.0", "rig_namespace:=/lab")
+    rig = Rig(domain, "rig:=suspension", "rig_name:=suspension", ns="/lab")
     try:
         first = run_iterate(domain, *params)
     finally:
@@ -200,10 +212,11 @@ def test_a_resume_on_another_rig_is_refused_unless_told_to_continue_on_it(tmp_pa
     assert first.returncode == 1, first.stdout + first.stderr
     old = (tmp_path / "runs" / "latest").resolve()
     before = snapshot(old)
-    rig = Rig(domain, "rig:=bump-stop")
+    rig = Rig(domain, "rig:=bump-stop", "rig_name:=bump-stop", ns="/lab")
     try:
-        refused = run_iterate(domain, f"resume:={old}", "rig_timeout_s:=20.0")
-        cont = run_iterate(domain, f"resume:={old}", "continue_on_rig:=true", "rig_timeout_s:=20.0")
+        refused = run_iterate(domain, f"resume:={old}", "rig_timeout_s:=20.0", "rig_namespace:=/lab")
+        cont = run_iterate(domain, f"resume:={old}", "continue_on_rig:=true", "rig_timeout_s:=20.0",
+                           "rig_namespace:=/lab")
     finally:
         rig.stop()
     (line,) = error_lines(refused.stdout + refused.stderr)

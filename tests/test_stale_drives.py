@@ -62,13 +62,18 @@ class Timed:
         return self.text()
 
 
+#: the rig's namespace: iterate is told where it is (no discovery grace for a second rig)
+NS = "/bench"
+
+
 def rig_sim(domain: int, *params: str) -> Timed:
-    return Timed([executable("rig_sim", "rig_sim"), "--ros-args", *[a for p in params for a in ("-p", p)]], domain)
+    return Timed([executable("rig_sim", "rig_sim"), "--ros-args", *[a for p in params for a in ("-p", p)],
+                  "-r", f"__ns:={NS}"], domain)
 
 
 def iterate(domain: int, *params: str) -> Timed:
-    return Timed([executable("ilc_drivefile", "iterate"), "--ros-args", *[a for p in params for a in ("-p", p)]],
-                 domain)
+    return Timed([executable("ilc_drivefile", "iterate"), "--ros-args",
+                  *[a for p in (f"rig_namespace:={NS}", *params) for a in ("-p", p)]], domain)
 
 
 def _drive_id(line: str) -> str:
@@ -84,7 +89,7 @@ class Results:
         from rig_msgs.msg import PlayoutResult
         self.got: list = []
         self.node = ros.add(Node("result_listener", context=ros.context))
-        self.node.create_subscription(PlayoutResult, "/" + RESULT_TOPIC, self.got.append, RESULTS)
+        self.node.create_subscription(PlayoutResult, f"{NS}/{RESULT_TOPIC}", self.got.append, RESULTS)
 
     def wait(self, drive_id: str, timeout: float):
         deadline = time.monotonic() + timeout
@@ -279,9 +284,10 @@ def test_a_drive_given_up_on_after_its_timeout_is_aborted_on_the_rig(ros, scenar
     from ilc_drivefile.ros_rig import RigError
     from rig_sim.node import RigSimNode
     results = Results(ros)
-    ros.add(RigSimNode(context=ros.context, parameter_overrides=[
+    ros.add(RigSimNode(context=ros.context, namespace=NS, parameter_overrides=[
         Parameter("rig", value="linear"), Parameter("real_time_factor", value=0.25)]))
-    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("response_timeout_s", value=0.5)]))
+    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("response_timeout_s", value=0.5),
+                                                                     Parameter("rig_namespace", value=NS)]))
     ilc.rig.wait_for_rig(10.0)
     drive = np.zeros((512, 3))                                 # 2 s: 8 s at 0.25 x real time
     t0 = time.monotonic()
