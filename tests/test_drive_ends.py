@@ -101,9 +101,18 @@ def test_a_tapered_drive_is_returned_unchanged():
     assert zero_ends(tapered, taper) is tapered
 
 
-def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp_path):
-    """A default campaign through run_iterate (in-process rig: the suspension corner): drive_final.csv
-    and .drv, and every drive_kNN, start and end at exactly 0 on every channel."""
+def _method_parameters(method: str) -> list:
+    from rclpy.parameter import Parameter
+    if method == "classical":
+        return [Parameter("method", value="classical"), Parameter("gain", value=0.5)]
+    return [Parameter("method", value="qnilc"), Parameter("variant", value=method)]
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp_path, method):
+    """A campaign of every preset (and classical) through run_iterate (in-process rig: the suspension
+    corner, two iterations): drive_final.csv and .drv, and every drive_kNN, start and end at exactly 0
+    on every channel."""
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -117,7 +126,9 @@ def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp
     node = None
     try:
         node = IlcNode(context=context, parameter_overrides=[
-            Parameter("output_dir", value=str(tmp_path)), Parameter("save_iteration_drives", value=True)])
+            Parameter("output_dir", value=str(tmp_path)), Parameter("save_iteration_drives", value=True),
+            Parameter("max_iterations", value=2), Parameter("tolerance_pct", value=0.01),
+            *_method_parameters(method)])
         node.rig = CornerRig()
         out, err = io.StringIO(), io.StringIO()
         code = run_iterate(node, out, err=err)
@@ -128,7 +139,7 @@ def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp
         context.try_shutdown()
     run = tmp_path / "latest"
     written = sorted(run.glob("drive_*.csv")) + sorted(run.glob("drive_*.drv"))
-    assert {p.name for p in written} >= {"drive_final.csv", "drive_final.drv", "drive_k01.csv", "drive_k01.drv"}
+    assert {p.name for p in written} >= {"drive_final.csv", "drive_final.drv", "drive_k00.csv", "drive_k00.drv"}
     for path in written:
         data = read_time_history(path).data
         assert np.all(data[0] == 0.0) and np.all(data[-1] == 0.0), (path.name, data[0], data[-1])
