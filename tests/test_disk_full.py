@@ -22,7 +22,8 @@ def _iterate(ros, out_dir: Path) -> tuple[int, str, str]:
     ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_{abs(hash(out_dir)) % 10**8}", parameter_overrides=[
         Parameter("output_dir", value=str(out_dir)), Parameter("identification_s", value=32.0),
         Parameter("nfft", value=256), Parameter("method", value="classical"), Parameter("max_iterations", value=2),
-        Parameter("tolerance_pct", value=1e-4), Parameter("save_iteration_drives", value=True)]))
+        Parameter("tolerance_pct", value=1e-4), Parameter("save_iteration_drives", value=True),
+        Parameter("target_band_filter", value=True)]))   # below the default target's out-of-band floor
     ilc.rig = InProcessRig(nan_at=-1)
     out, err = io.StringIO(), io.StringIO()
     code = run_iterate(ilc, out, err=err)

@@ -128,6 +128,7 @@ def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp
         node = IlcNode(context=context, parameter_overrides=[
             Parameter("output_dir", value=str(tmp_path)), Parameter("save_iteration_drives", value=True),
             Parameter("max_iterations", value=2), Parameter("tolerance_pct", value=0.01),
+            Parameter("target_band_filter", value=True),   # 0.01 % is below the target's floor
             *_method_parameters(method)])
         node.rig = CornerRig()
         out, err = io.StringIO(), io.StringIO()

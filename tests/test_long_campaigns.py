@@ -52,7 +52,7 @@ def test_a_signal_stops_within_2_s_and_writes_the_outputs(tmp_path: Path, sig, c
     rig = Rig(domain, "rig:=linear", "real_time_factor:=4.0")
     try:
         it = Iterate(domain, "identification_s:=16.0", "nfft:=256", f"output_dir:={tmp_path}",
-                     "method:=classical", "tolerance_pct:=0.0001", debug=True)
+                     "method:=classical", "tolerance_pct:=0.0001", "target_band_filter:=true", debug=True)
         it.wait_for("k=  1")
         # playouts: identification, initial, k = 1, k = 2: the fourth drive is the second iteration's
         deadline = time.monotonic() + 60

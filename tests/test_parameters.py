@@ -79,7 +79,8 @@ def test_the_band_must_lie_below_the_rigs_nyquist_frequency():
         check_for_rig(s, 256.0)
     check_for_rig(s, 512.0)
     with pytest.raises(ParameterError, match="sample_rate"):
-        check_for_rig(settings_from_values({"sample_rate": 200.0}), 256.0)
+        check_for_rig(settings_from_values({"sample_rate": 200.0, "target_resample": False}), 256.0)
+    check_for_rig(settings_from_values({"sample_rate": 512.0}), 256.0)      # the target is resampled
 
 
 def test_the_defaults_are_valid_and_every_parameter_has_a_description():

@@ -163,7 +163,8 @@ def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, 
 
     ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[
         Parameter("output_dir", value=str(tmp_path)), Parameter("identification_s", value=32.0),
-        Parameter("method", value="classical"), Parameter("tolerance_pct", value=1e-4)]))
+        Parameter("method", value="classical"), Parameter("tolerance_pct", value=1e-4),
+        Parameter("target_band_filter", value=True)]))
     ilc.rig = InProcessRig(nan_at=4)          # identification, k=0, k=1, then NaN at k=2
     out, err = io.StringIO(), io.StringIO()
     assert run_iterate(ilc, out, err=err) == ExitCode.RIG

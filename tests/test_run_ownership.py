@@ -203,7 +203,7 @@ def test_a_resume_on_another_rig_is_refused_unless_told_to_continue_on_it(tmp_pa
     domain = next_domain_id()
     # in a namespace, named by their models: iterate is told where the rig is (no discovery grace)
     params = ("identification_s:=16.0", "nfft:=256", "max_iterations:=1", "tolerance_pct:=0.0001",
-              f"output_dir:={tmp_path / 'runs'}", "rig_timeout_s:=20.0", "rig_namespace:=/lab")
+              "target_band_filter:=true", f"output_dir:={tmp_path / 'runs'}", "rig_timeout_s:=20.0", "rig_namespace:=/lab")
     rig = Rig(domain, "rig:=suspension", "rig_name:=suspension", ns="/lab")
     try:
         first = run_iterate(domain, *params)

@@ -28,6 +28,7 @@ from .outputs import IterationDrives, ReportRenderer, RunCheckpoint, report_head
 from .parameters import ParameterError
 from .preparation import Prepared, prepare, rig_identity
 from .recording import CampaignRecording
+from .rigtarget import preparation_lines
 from .ros_rig import RigError
 from .rundir import LAYOUT, RunDirectory
 from .runlog import EchoLogger, echo_wanted
@@ -121,10 +122,14 @@ def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_ob
                            + (f", resuming {run.path}" if p.resume_dir else f", output {run.path}")
                            + (f", continuing {p.continued_from} on this rig (identified again)"
                               if p.continued_from else ""))
+    if p.preparation and any(step.get("applied") for step in p.preparation.get("steps", [])):
+        for line in preparation_lines(p.preparation):
+            node.get_logger().info(f"target: {line}")
     node.publish_target(target.data, target.sample_rate, list(target.channel_names), list(target.units))
     campaign_id = p.campaign_id or node.campaign_id
     try:
-        recording = CampaignRecording(node, run, target, info, out=out, settings=s, campaign_id=campaign_id)
+        recording = CampaignRecording(node, run, target, info, out=out, settings=s, campaign_id=campaign_id,
+                                      target_name=(p.set_member or {}).get("name", ""))
     except OutputError as exc:
         error(err, exc, node.get_logger())
         return ExitCode.OUTPUT
@@ -133,8 +138,9 @@ def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_ob
                      "response_channels": info.response_channels, "sample_rate": info.sample_rate}}
     if p.continued_from:
         extra["continued_from"] = p.continued_from
-    report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate),
-                            report_header(run, info, target, s, p.target_sha256))
+    header = {**report_header(run, info, target, s, p.target_sha256), "preparation": p.preparation,
+              "drive_set": p.set_member}
+    report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate), header)
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out,
                                                                      node.get_logger().record),
                           ReportPublisher(node, list(target.channel_names)),
@@ -169,7 +175,9 @@ def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRender
            p: Prepared, out: TextIO, err: TextIO, stop: Optional[StopRequest], log: Optional[EchoLogger] = None) -> int:
     """Write the outputs and say how the campaign ended (on the console and into the run's log); the exit status."""
     try:
-        write_final(run, result, p.target, p.info, p.settings, recording.close, report, taper=p.runner.ctx.taper)
+        write_final(run, result, p.target, p.info, p.settings, recording.close, report, taper=p.runner.ctx.taper,
+                    extra={k: v for k, v in (("target_preparation", p.preparation), ("drive_set", p.set_member))
+                           if v is not None})
     except OutputError as exc:
         try:
             recording.close(result)
@@ -181,7 +189,8 @@ def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRender
         return ExitCode.OUTPUT
     if result.failure is not None:
         error(err, f"campaign stopped: {result.stop_reason}; {len(result.iterations)} completed iterations "
-                   f"kept in {run.path}" + ("; resume:=" + str(run.path) if result.failure.kind == "stopped" else ""),
+                   f"kept in {run.path}" + ("; resume:=" + (p.resume_as or str(run.path))
+                                            if result.failure.kind == "stopped" else ""),
               log)
         if result.failure.kind == "stopped":
             return stop.exit_code() if stop is not None else ExitCode.SIGINT

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Callable, Optional
 
 from .core.campaign import DEFAULT_PRESET, METHODS, QNILC_PRESETS, CampaignConfig, CampaignError, SignOff
+from .core.targetprep import PrepOptions
 
 Check = Callable[[Any], Optional[str]]
 
@@ -143,6 +144,18 @@ PARAMETERS: tuple[Param, ...] = (
           "per channel (slope 5); empty = not a criterion", lambda v: _ratio_band(v)),
     Param("peak_ratio_band", [], "sign-off band [lo, hi] of max|response| / max|target| per channel; empty = "
           "not a criterion", lambda v: _ratio_band(v)),
+    Param("target_resample", True, "resample a target at another sample rate to the rig's (scipy.signal."
+          "resample_poly, anti-aliasing FIR); false = such a target is refused"),
+    Param("target_convert_units", True, "convert the target's units to the rig's response units by name "
+          "(N/kN, mm/m, ...; an unknown unit is refused); false = values taken as they are"),
+    Param("target_offset", "none", "offset removed from each target channel: none, mean (over the record) or "
+          "start (mean of its first second)", _one_of(("none", "mean", "start"))),
+    Param("target_highpass_hz", 0.0, "high-pass corner that removes drift below the band (zero-phase "
+          "Butterworth), Hz, at most band_low_hz; 0 = none", _range(0.0, 1e5)),
+    Param("target_band_filter", False, "band-limit the target to the control band (FFT filter above "
+          "band_high_hz); false = a tolerance below a channel's out-of-band floor is refused"),
+    Param("drive_set", "", "a drive set: a schedule file (.yaml/.yml/.csv), target files separated by "
+          "commas, or 'example' (the shipped set); one identification for every target, a folder per target"),
 )
 PARAMETER_TABLE: dict[str, Param] = {p.name: p for p in PARAMETERS}
 
@@ -187,6 +200,13 @@ class IterateSettings:
     frf_from: str
     drive_format: str
     values: dict[str, Any]           # the parameter values as given (converted), for the record
+
+    def preparation(self) -> PrepOptions:
+        """The target preparation the ``target_*`` parameters ask for (:mod:`.core.targetprep`)."""
+        v = self.values
+        return PrepOptions(resample=v["target_resample"], convert_units=v["target_convert_units"],
+                           offset=v["target_offset"], highpass_hz=v["target_highpass_hz"],
+                           band_filter=v["target_band_filter"], band_high_hz=self.config.band[1])
 
     def channel_mapping(self) -> Optional[dict[str, str]]:
         """``channel_map`` as ``{target_name: rig_name}``, or None when empty."""
@@ -252,6 +272,7 @@ def settings_from_values(values: dict[str, Any]) -> IterateSettings:
     if v["band_high_hz"] <= v["band_low_hz"]:
         raise ParameterError("band_high_hz", f"must be above band_low_hz ({v['band_low_hz']:g}), "
                              f"got {v['band_high_hz']:g}")
+    check_combinations(v)
     qnilc = QNILC_PRESETS[v["variant"]]
     try:
         config = CampaignConfig(
@@ -273,6 +294,18 @@ def settings_from_values(values: dict[str, Any]) -> IterateSettings:
                            frf_from=v["frf_from"], drive_format=v["drive_format"], values=v)
 
 
+def check_combinations(v: dict[str, Any]) -> None:
+    """The checks of the target preparation and drive set parameters against the others."""
+    if v["target_highpass_hz"] > v["band_low_hz"]:
+        raise ParameterError("target_highpass_hz", f"{v['target_highpass_hz']:g} Hz is above band_low_hz "
+                             f"({v['band_low_hz']:g} Hz): a high-pass removes drift below the band, not band content")
+    if v["drive_set"].strip():
+        for name in ("target_file", "initial_drive_file"):
+            if v[name]:
+                raise ParameterError(name, f"{v[name]!r} with drive_set {v['drive_set']!r}: a drive set names "
+                                     "its targets (and each starts from its own u0)")
+
+
 def check_for_rig(settings: IterateSettings, sample_rate: float) -> None:
     """The checks that need the rig's sample rate: the band must lie below its Nyquist frequency."""
     nyquist = 0.5 * float(sample_rate)
@@ -280,5 +313,6 @@ def check_for_rig(settings: IterateSettings, sample_rate: float) -> None:
     if band[1] >= nyquist:
         raise ParameterError("band_high_hz", f"{band[1]:g} Hz is not below the rig's Nyquist frequency "
                              f"{nyquist:g} Hz (sample rate {float(sample_rate):g} Hz)")
-    if settings.sample_rate and abs(settings.sample_rate - sample_rate) > 1e-6 * sample_rate:
+    if (settings.sample_rate and not settings.values["target_resample"]
+            and abs(settings.sample_rate - sample_rate) > 1e-6 * sample_rate):
         raise ParameterError("sample_rate", f"{settings.sample_rate:g} Hz, the rig runs at {float(sample_rate):g} Hz")

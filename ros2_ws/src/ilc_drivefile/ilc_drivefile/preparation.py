@@ -28,6 +28,7 @@ from .core.targets import default_target_for
 from .parameters import PARAMETER_TABLE, IterateSettings, ParameterError, check_for_rig, settings_from_values
 from .ros_rig import RigError, RigInfo, RosRig
 from .record.reader import RecordError
+from .rigtarget import target_for_rig
 from .record.recover import check_continuable
 from .rundir import CHECKPOINT, FRF_FILE, MCAP, check_output_dir
 from .runlock import LockError, RunLock, RunLocked
@@ -52,6 +53,9 @@ class Prepared:
     campaign_id: str = ""              # a resumed campaign keeps its id
     lock: Optional[RunLock] = None     # this process's lock of resume_dir
     continued_from: str = ""           # the run a campaign on another rig continues (continue_on_rig)
+    preparation: Optional[dict[str, Any]] = None   # what was done to the target (:mod:`.rigtarget`)
+    set_member: Optional[dict[str, Any]] = None    # in a drive set: the set, this target's name and place
+    resume_as: str = ""                # what resume:= continues this campaign ("": its run directory)
 
 
 #: the longest target accepted, as float64 bytes: a campaign holds a few records of its length
@@ -241,8 +245,8 @@ def _prepare(rig: RosRig, settings: IterateSettings, resume: Optional[_Resume], 
     check_rig_ready(rig)
     if target is None:
         target = load_target(settings, info.response_channels)
-    target = check_against_rig(target, info.response_channels, info.sample_rate, settings.channel_mapping())
     check_for_rig(settings, info.sample_rate)
+    target, preparation = target_for_rig(target, info, settings)
     digest = target_digest(target)
     initial = load_initial_drive(settings.initial_drive_file, info) if settings.initial_drive_file else None
     continued_from = ""
@@ -264,7 +268,8 @@ def _prepare(rig: RosRig, settings: IterateSettings, resume: Optional[_Resume], 
     return Prepared(settings=settings, target=target, info=info, runner=runner,
                     resume_dir=resume.run if resume is not None else None, target_sha256=digest,
                     campaign_id=str(resume.extra.get("campaign_id", "")) if resume is not None else "",
-                    lock=resume.lock if resume is not None else None, continued_from=continued_from)
+                    lock=resume.lock if resume is not None else None, continued_from=continued_from,
+                    preparation=preparation)
 
 
 def _beside(settings: IterateSettings, run: Path) -> IterateSettings:

@@ -26,7 +26,7 @@ class CampaignRecording:
 
     def __init__(self, node: IlcNode, run: RunDirectory, target: TimeHistory, info: RigInfo, *,
                  out: TextIO, settings: Optional[IterateSettings] = None, campaign_id: str = "",
-                 progress: bool = True) -> None:
+                 progress: bool = True, target_name: str = "") -> None:
         """``settings``/``campaign_id``: the campaign's (a resumed one keeps its own); an existing
         record in ``run`` is continued."""
         self.node = node
@@ -35,7 +35,7 @@ class CampaignRecording:
             run.file(MCAP), campaign_id=campaign_id or node.campaign_id, channel_names=list(target.channel_names),
             units=list(target.units), drive_channels=list(info.drive_channels), drive_units=list(info.drive_units),
             sample_rate=info.sample_rate, target=target.data, parameters=dict(s.values),
-            method=s.config.method, tolerance_pct=s.config.tolerance_pct, rig_name=info.name)
+            method=s.config.method, tolerance_pct=s.config.tolerance_pct, rig_name=info.name, target_name=target_name)
         if MCAP not in run.outputs:
             run.outputs.append(MCAP)
         self._previous = node.rig.on_result

@@ -74,6 +74,7 @@ class RosRig:
         self.heartbeat = Heartbeat()
         self.info: Optional[RigInfo] = None
         self.campaign_tag = uuid.uuid4().hex[:8]
+        self.drive_label = ""             # in a drive set: the target's name, in every drive id
         self._count = 0
         self.last_drive_id = ""           # id of the last drive the rig played to completion
         self.pub_drive = None
@@ -236,7 +237,8 @@ class RosRig:
         """
         info = self._require_info()
         self._count += 1
-        drive_id = f"{self.campaign_tag}-{self._count:04d}-{purpose or 'drive'}"
+        label = f"{self.drive_label}-" if self.drive_label else ""
+        drive_id = f"{self.campaign_tag}-{label}{self._count:04d}-{purpose or 'drive'}"
         header = Header(stamp=self.node.get_clock().now().to_msg(), frame_id=info.name)
         fields = dict(sample_rate=info.sample_rate, names=info.drive_channels, units=info.drive_units, kind="drive",
                       purpose=purpose, iteration=iteration, record_id=drive_id, rig_name=info.name, header=header,

@@ -58,6 +58,7 @@ class Signals:
     target: np.ndarray
     bucket: int
     full_error: bool
+    frame_id: str = ""            # every message's header.frame_id: the target's name in a drive set, else empty
 
     def target_played(self, n: int, dtype) -> np.ndarray:
         """The target over a played record of ``n`` samples (zero in the lead-in and lead-out)."""
@@ -101,7 +102,7 @@ def write_playout(w: RecordWorker, sig: Signals, job: PlayoutJob) -> None:
             pos = pos + a
             stamps = sig.timeline.sample_ns(job.t0_s, pos)
             rows.append((frame_topic(job.purpose, kind), cdr.sample_frames(
-                stamps, values, drive_id=job.drive_id, iteration=job.iteration)))
+                stamps, values, drive_id=job.drive_id, iteration=job.iteration, frame_id=sig.frame_id)))
         if rows:
             w.add_rows(rows, sig.timeline.sample_ns(job.t0_s, pos))
         del block, rows
@@ -115,7 +116,7 @@ def write_playout(w: RecordWorker, sig: Signals, job: PlayoutJob) -> None:
         size, buffers = cdr.time_history(
             stamp_ns=t0_ns, record_id=rid, rig_name=sig.rig_name, kind=kind, purpose=job.purpose_code,
             iteration=job.iteration, sample_rate=sig.timeline.fs, names=list(names), units=list(units), data=data,
-            precision=job.dtype)
+            precision=job.dtype, frame_id=sig.frame_id)
         w.add_big(topic, t0_ns, size, buffers)
     w.add_small("/campaign/events", t0_ns, string_msg(job.event))
     w.checkpoint()

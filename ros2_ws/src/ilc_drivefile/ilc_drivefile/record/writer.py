@@ -65,13 +65,17 @@ class CampaignRecorder(Observer):
                  method: Optional[str] = None, tolerance_pct: Optional[float] = None, rig_name: str = "",
                  gap_s: float = 2.0, frame_rate_hz: float = DEFAULT_MAX_RATE_HZ, precision: str = "float32",
                  full_error: bool = False, compression_level: int = 3, max_queued_playouts: int = 2,
-                 fsync: bool = True, start_time_ns: Optional[int] = None, resume: Optional[bool] = None) -> None:
+                 fsync: bool = True, start_time_ns: Optional[int] = None, resume: Optional[bool] = None,
+                 target_name: str = "") -> None:
+        """``target_name``: in a drive set, the target's name, on every message of the record (the
+        headers' ``frame_id``, a ``target`` field in every JSON message); empty outside a set."""
         if precision not in PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         from rig_contract.codes import PURPOSE_CODES as codes
         self._codes = codes
         self.path = os.fspath(path)
         self.campaign_id = str(campaign_id)
+        self.target_name = str(target_name)
         self.channel_names = [str(c) for c in channel_names]
         self.parameters = dict(parameters)
         self.method = method if method is not None else str(self.parameters.get("method", ""))
@@ -89,7 +93,7 @@ class CampaignRecorder(Observer):
         self.signals = Signals(self.timeline, self.campaign_id, str(rig_name), self.channel_names,
                                [str(u) for u in units], [str(c) for c in drive_channels],
                                [str(u) for u in drive_units], target, bucket_size(sample_rate, frame_rate_hz),
-                               bool(full_error))
+                               bool(full_error), self.target_name)
         self._lock = threading.RLock()
         self.max_queued_playouts = queued_playouts(max_queued_playouts, target.shape, len(drive_channels),
                                                    np.dtype(PRECISIONS[precision]).itemsize)
@@ -136,7 +140,8 @@ class CampaignRecorder(Observer):
         self._worker.submit(lambda w: w.add_small(topic, ns, data))
 
     def _event(self, event: str, t_s: float, **fields: Any) -> None:
-        self._small("/campaign/events", t_s, string_msg({"event": event, "t_s": round(t_s, 9), **fields}))
+        named = {"target": self.target_name} if self.target_name else {}
+        self._small("/campaign/events", t_s, string_msg({"event": event, "t_s": round(t_s, 9), **named, **fields}))
 
     def _checkpoint(self) -> None:
         self._worker.submit(lambda w: w.checkpoint())
@@ -150,11 +155,13 @@ class CampaignRecorder(Observer):
             "drive_channels": sig.drive_channels, "drive_units": sig.drive_units, "rig_name": sig.rig_name,
             "target_samples": int(sig.target.shape[0]), "method": self.method, "tolerance_pct": self.tolerance_pct,
             "precision": self.precision, "frame_rate_hz": self.frame_rate_hz, "frame_bucket": sig.bucket,
-            "full_error": sig.full_error, "parameters": self.parameters})
+            "full_error": sig.full_error, "parameters": self.parameters,
+            **({"target": self.target_name} if self.target_name else {})})
         meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in info.items()}
         target = serialize(time_history_msg(
             sig.target.astype(PRECISIONS[self.precision]).astype(np.float64), sample_rate=self.timeline.fs, names=sig.channel_names, units=sig.units, kind="target",
-            purpose="target", record_id=f"{self.campaign_id}-target", header=header(self.timeline.ns(0.0))))
+            purpose="target", record_id=f"{self.campaign_id}-target",
+            header=header(self.timeline.ns(0.0), self.target_name)))
         self._worker.submit(lambda w: w.file.add_metadata("campaign", meta))
         self._small("/campaign/parameters", 0.0, string_msg(info))
         self._small("/campaign/target", 0.0, target)
@@ -245,7 +252,8 @@ class CampaignRecorder(Observer):
             t = self._cursor_s if t is None else t
             did = self._drive_ids.get(k, "")
             msg = iteration_report_msg(
-                header=header(self.timeline.ns(t)), campaign_id=self.campaign_id, method=self.method, iteration=k,
+                header=header(self.timeline.ns(t), self.target_name), campaign_id=self.campaign_id, method=self.method,
+                iteration=k,
                 drive_id=did, channel_names=self.channel_names, rms_error_pct=record.rms_error_pct,
                 gain=float(record.gain), tolerance_pct=self.tolerance_pct, accepted=bool(record.accepted),
                 converged=bool(converged), playouts=record.playouts)

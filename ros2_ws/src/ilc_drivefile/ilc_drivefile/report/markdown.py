@@ -6,6 +6,7 @@ import json
 import math
 from typing import Any, Optional, Sequence
 
+from .preparation import preparation_markdown
 from .signoff import signoff_markdown
 
 FIGURES = {
@@ -91,7 +92,9 @@ def report_markdown(result, names: Sequence[str], figures: dict[str, str], damag
                     rows: Sequence[dict[str, Any]] = (), drives: Sequence[dict[str, Any]] = (),
                     iteration: Optional[int] = None) -> str:
     """The text of report.md."""
-    lines = (header_lines(result, header or {}) + _head(result) + signoff_markdown(rows, drives, iteration)
+    h = header or {}
+    lines = (header_lines(result, h) + preparation_markdown(h.get("preparation"), h.get("drive_set"))
+             + _head(result) + signoff_markdown(rows, drives, iteration)
              + _iterations(result, names) + _damage(damage) + ["## Figures", ""])
     for key, title in FIGURES.items():
         if key in figures:
