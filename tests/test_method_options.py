@@ -11,13 +11,13 @@ from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, BandGain
                                          CampaignError, GlobalGainOptions, QnilcOptions, SafeguardOptions,
                                          ScheduleOptions)
 from ilc_drivefile.core.campaign.shapers import (SHAPERS, BandChannelGainOptions, ChannelGainOptions, ContactOptions,
-                                                 InitialShapeOptions, NonlinearityGateOptions, WindowGainOptions)
+                                                 DriftOptions, InitialShapeOptions, NonlinearityGateOptions,
+                                                 WindowGainOptions)
 
 DEFAULT = QNILC_PRESETS[DEFAULT_PRESET]
 
 
 @pytest.mark.parametrize("make,field", [
-    (lambda: WindowGainOptions(window_s=0.0), "qnilc.window-gains.window_s"),
     (lambda: WindowGainOptions(range=(0.0, 2.0)), "qnilc.window-gains.range"),
     (lambda: WindowGainOptions(range=(2.0, 0.5)), "qnilc.window-gains.range"),          # lo > hi
     (lambda: WindowGainOptions(first_range=(0.5, 0.9)), "qnilc.window-gains.first_range"),
@@ -26,7 +26,6 @@ DEFAULT = QNILC_PRESETS[DEFAULT_PRESET]
     (lambda: ChannelGainOptions(range=(0.5, 0.8)), "qnilc.channel-gains.range"),
     (lambda: ChannelGainOptions(coherence=1.2), "qnilc.channel-gains.coherence"),
     (lambda: BandChannelGainOptions(range=(-1.0, 2.0)), "qnilc.band-channel-gains.range"),
-    (lambda: ContactOptions(window_s=float("nan")), "qnilc.contact-windows.window_s"),
     (lambda: ContactOptions(threshold=1.0), "qnilc.contact-windows.threshold"),
     (lambda: ContactOptions(max_share=0.0), "qnilc.contact-windows.max_share"),
     (lambda: ContactOptions(max_scale=0.5), "qnilc.contact-windows.max_scale"),
@@ -36,7 +35,11 @@ DEFAULT = QNILC_PRESETS[DEFAULT_PRESET]
     (lambda: BandGainOptions(fallback_gain=-0.1), "qnilc.gains.band.fallback_gain"),
     (lambda: BandGainOptions(fallback_gain=0.5, coherence_trust=(0.6, 0.3)), "qnilc.gains.band.coherence_trust"),
     (lambda: BandGainOptions(fallback_gain=0.5, coherence_trust=(0.5,)), "qnilc.gains.band.coherence_trust"),
-    (lambda: BandGainOptions(edges_hz=(0.0, 8.0, 3.0)), "qnilc.gains.band.edges_hz"),
+    (lambda: BandGainOptions(bands_per_decade=0.0), "qnilc.gains.band.bands_per_decade"),
+    (lambda: WindowGainOptions(window_periods=0.0), "qnilc.window-gains.window_periods"),
+    (lambda: ContactOptions(window_periods=-1.0), "qnilc.contact-windows.window_periods"),
+    (lambda: DriftOptions(max_rate=0.001), "qnilc.drift.max_rate"),
+    (lambda: DriftOptions(spread=0.5), "qnilc.drift.spread"),
     (lambda: BandGainOptions(initial_trust=1.5), "qnilc.gains.band.initial_trust"),
     (lambda: GlobalGainOptions(initial_overshoot=0.5), "qnilc.gains.global.initial_overshoot"),
     (lambda: GlobalGainOptions(max_gain=0.0), "qnilc.gains.global.max_gain"),
@@ -134,7 +137,7 @@ def test_a_plain_form_that_is_not_a_method_is_refused_in_one_line():
 
 def test_the_default_is_the_documented_list_of_parts():
     assert [s.part for s in DEFAULT.shapers] == ["initial-shape", "nonlinearity-gate", "window-gains",
-                                                 "channel-gains", "band-channel-gains", "contact-windows"]
+                                                 "channel-gains", "band-channel-gains", "contact-windows", "drift"]
     assert set(SHAPERS) == {s.part for s in DEFAULT.shapers}
     assert isinstance(DEFAULT.gains, BandGainOptions) and DEFAULT.model.broyden is False
     assert DEFAULT.safeguard.backtrack and DEFAULT.schedule.initial_estimate

@@ -25,7 +25,7 @@ BAD = [
     ({"response_timeout_s": -1.0}, "response_timeout_s", "must be in"),
     ({"identification_level": INF}, "identification_level", "finite"),
     ({"identification_level": 50.0}, "identification_level", "must be in"),
-    ({"identification_s": 0.0}, "identification_s", "must be in"),
+    ({"identification_s": -1.0}, "identification_s", "must be in"),
     ({"max_iterations": 5.5}, "max_iterations", "integer"),
     ({"max_iterations": -1}, "max_iterations", "must be in"),
     ({"max_iterations": "ten"}, "max_iterations", "number"),

@@ -167,8 +167,11 @@ class LimitReporter(Observer):
 
     def step_limited(self, purpose: str, iteration: int, limit: Any, channel: str) -> None:
         what = "predicted response" if limit.kind == "response" else "drive"
-        self.node.get_logger().warning(f"{purpose} k={iteration}: step scaled to {limit.scale:.3f} to keep the "
-                                       f"{what} of {channel} within its limit")
+        beyond = sum(sum(c.values()) for c in limit.samples.values())
+        how = (f"projected onto its limit on {beyond} samples" if limit.scale >= 1.0
+               else f"scaled to {limit.scale:.3f}")
+        self.node.get_logger().warning(f"{purpose} k={iteration}: step {how} to keep the {what} of {channel} "
+                                       f"within its limit")
 
 
 def finish(run: RunDirectory, recording: CampaignRecording, report: ReportRenderer, result: CampaignResult,

@@ -54,6 +54,14 @@ def _range(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -
     return check
 
 
+def _auto_or(inner: Check) -> Check:
+    """0 (derived from the band and the rig's sample rate) or a value ``inner`` accepts."""
+    def check(v: Any) -> Optional[str]:
+        problem = inner(v) if v != 0 else None
+        return None if problem is None else f"{problem.split(', got')[0]} or 0 (auto), got {_plain(v)}"
+    return check
+
+
 def _one_of(choices: tuple[str, ...]) -> Check:
     def check(v: Any) -> Optional[str]:
         return None if v in choices else f"must be one of {', '.join(choices)}, got {v!r}"
@@ -110,15 +118,16 @@ PARAMETERS: tuple[Param, ...] = (
           _range(0.0, 100.0, lo_open=True)),
     Param("initial_level", 0.1, "initial drive u0 = level * Z r (10 % for specimen safety)",
           _range(0.0, 1.0, lo_open=True)),
-    Param("identification_s", 64.0, "length of the white-pink identification noise, s",
-          _range(0.0, 86400.0, lo_open=True)),
+    Param("identification_s", 0.0, "length of the white-pink identification noise, s; 0 = 16 H1 segments "
+          "(64 s at 0.25 Hz lines)", _auto_or(_range(0.0, 86400.0, lo_open=True))),
     Param("identification_level", 0.1, "identification noise RMS as a fraction of the rig's drive limits",
           _range(0.0, 1.0, lo_open=True)),
     Param("band_low_hz", 0.25, "lower edge of the excitation band; below it Z is held at its quasi-static value, Hz",
           _range(0.0, 1e5)),
     Param("band_high_hz", 50.0, "upper edge of the excitation and correction band, Hz (Z = 0 above)",
           _range(0.0, 1e5, lo_open=True)),
-    Param("nfft", 1024, "H1 segment length (frequency resolution sample_rate/nfft)", _range(16, 1 << 22)),
+    Param("nfft", 0, "H1 segment length (frequency resolution sample_rate/nfft); 0 = the power of two whose "
+          "lines are at most min(band_low_hz, band_high_hz/200) apart (1024 at 256 Hz)", _auto_or(_range(16, 1 << 22))),
     Param("step", 0.1, "QNILC estimating step lambda (eq 22)", _range(0.0, 1.0, lo_open=True)),
     Param("output_dir", "runs", "where run directories <stamp>/ and the link latest go", _non_empty),
     Param("seed", 0, "seed of the identification noise", _range(0, 2**63 - 1)),

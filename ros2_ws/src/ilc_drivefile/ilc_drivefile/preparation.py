@@ -196,7 +196,7 @@ def _check_resumed(state: CampaignState, extra: dict[str, Any], settings: Iterat
         raise InputError(target.source, "target", f"differs from the target of the resumed campaign in {run}")
     facts = CampaignFacts(target_samples=target.num_samples, response_channels=len(info.response_channels),
                           drive_channels=len(info.drive_channels), sample_rate=info.sample_rate,
-                          lead_s=settings.config.lead_s)
+                          lead_s=settings.config.scales(info.sample_rate).lead_s)
     try:
         check_checkpoint_against(state, settings.config, facts)
     except CheckpointError as exc:

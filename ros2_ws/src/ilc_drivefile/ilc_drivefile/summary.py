@@ -59,6 +59,7 @@ def summary_dict(result: CampaignResult, *, rig: str, channel_names: list[str], 
             for r in result.iterations
         ],
         "limited_steps": result.limited,
+        "limits": result.limits,
         "signoff": {"criteria": cfg.signoff.as_dict(),
                     "held": result.iterations[-1].signoff if result.iterations else None},
         "parameters": parameters,

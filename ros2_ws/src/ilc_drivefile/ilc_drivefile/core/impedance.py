@@ -2,7 +2,7 @@
 
 The campaign applies Z to whole records (d = Z e, eqs 13-14) and updates it with Broyden's
 method (eq 19). Z is zero above the control band, so only the record's first lines (up to
-the first FRF line above the band) are stored: for 24 channels x 30 min at 512 Hz that is
+the band's upper edge) are stored: for 24 channels x 30 min at 512 Hz that is
 about 91 000 of 461 313 lines. Shapes: ``lines`` is (L, N, M), mapping M response channels
 to N drive channels on the record lines ``numpy.fft.rfftfreq(num_samples, 1/fs)[:L]``.
 """
@@ -120,13 +120,11 @@ def record_impedance(estimate: FrfEstimate, *, band: tuple[float, float], sample
     Returns
     -------
     Impedance
-        Z linearly interpolated from the FRF lines onto the record's lines below the first
-        FRF line above the band (every line above is zero).
+        Z linearly interpolated from the FRF lines onto the record's lines up to the band's
+        upper edge (every line above it is zero).
     """
     z = impedance(estimate.frf, estimate.freqs, band=band, drive_scale=estimate.drive_rms,
                   response_scale=estimate.response_rms, rcond=rcond)
-    above = estimate.freqs[estimate.freqs > band[1]]
-    f_zero = float(above[0]) if above.size else np.inf
     record_freqs = np.fft.rfftfreq(int(num_samples), 1.0 / float(sample_rate))
-    stored = int(np.searchsorted(record_freqs, f_zero, side="left"))
+    stored = int(np.searchsorted(record_freqs, float(band[1]), side="right"))      # Z = 0 above the band
     return Impedance(interpolate_lines(estimate.freqs, z, record_freqs[:stored], dtype=dtype), num_samples)

@@ -188,6 +188,17 @@ def apply_gains(direction: np.ndarray, gains: np.ndarray, band_index: np.ndarray
     return filter_by_lines(direction, scale)
 
 
+def log_band_edges(band: tuple[float, float], per_decade: float) -> list[float]:
+    """Gain band edges for a control band (f_lo, f_hi): log-spaced from f_lo to f_hi, ``per_decade``
+    bands a decade (rounded, at least one), the first band from 0 (below f_lo Z is held
+    quasi-static, eq 2's band). A band starting at 0 is spanned from f_hi / 1000."""
+    lo, hi = float(band[0]), float(band[1])
+    lo = lo if lo > 0 else hi / 1000.0
+    count = max(1, int(round(per_decade * np.log10(hi / lo))))
+    inner = [lo * (hi / lo) ** (i / count) for i in range(1, count)]
+    return [0.0] + inner + [hi]
+
+
 def band_lines(num_samples: int, sample_rate: float, edges: list[float]) -> np.ndarray:
     """Band index of every FFT line of a record for band ``edges`` (Hz, ascending); -1 above the last."""
     f = np.fft.rfftfreq(num_samples, 1.0 / sample_rate)

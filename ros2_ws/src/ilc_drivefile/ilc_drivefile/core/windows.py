@@ -11,9 +11,9 @@ import numpy as np
 __all__ = ["window_length", "window_sums", "scale_samples", "scale_in_place"]
 
 
-def window_length(window_s: float, sample_rate: float) -> int:
-    """Samples per window of ``window_s`` seconds (at least 4)."""
-    return max(4, int(round(float(window_s) * float(sample_rate))))
+def window_length(periods: float, band_high: float, sample_rate: float) -> int:
+    """Samples per window of ``periods`` periods of the control band's upper edge ``band_high`` (Hz), at least 4."""
+    return max(4, int(round(float(periods) * float(sample_rate) / float(band_high))))
 
 
 def window_sums(a: np.ndarray, b: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ import numpy as np
 from .checks import CampaignError, check as _check, finite as _finite, plain as _plain
 from .presets import DEFAULT_PRESET, QNILC_PRESETS
 from .qnilcoptions import QnilcOptions
+from .scales import CampaignScales, campaign_scales
 from .signoff import SignOff, SignOffError
 
 __all__ = ["CampaignConfig", "CampaignError", "METHODS", "QnilcOptions", "QNILC_PRESETS", "DEFAULT_PRESET"]
@@ -43,13 +44,15 @@ class CampaignConfig:
     band : tuple of float
         Excitation and correction band, Hz; Z is zero above it and held quasi-static below.
     identification_s, identification_level, identification_rms, f_corner, nfft :
-        White-pink identification noise: length (s), RMS as a fraction of the rig's drive
-        limits (or ``identification_rms`` per drive channel), white/pink corner (Hz), H1
-        segment length.
+        White-pink identification noise: length (s; 0 = 16 H1 segments), RMS as a fraction of
+        the rig's drive limits (or ``identification_rms`` per drive channel), white/pink corner
+        (Hz; 0 = a tenth of the band's upper edge), H1 segment length (0 = the power of two
+        that resolves the band, :mod:`.scales`).
     rcond : float
         SVD truncation of the impedance (eq 2), relative to the largest singular value.
-    lead_s : float
-        Tapered lead-in and lead-out of every drive, s.
+    lead_s : float or None
+        Tapered lead-in and lead-out of every drive, s; None = a quarter period of the band's
+        lowest resolved frequency (:mod:`.scales`).
     seed : int
         Seed of the identification noise.
     signoff : SignOff
@@ -64,13 +67,13 @@ class CampaignConfig:
     tolerance_pct: float = 1.0
     initial_level: float = 0.1
     band: tuple[float, float] = (0.25, 50.0)
-    identification_s: float = 64.0
+    identification_s: float = 0.0
     identification_level: float = 0.1
     identification_rms: Optional[Sequence[float]] = None
-    f_corner: float = 5.0
-    nfft: int = 1024
+    f_corner: float = 0.0
+    nfft: int = 0
     rcond: float = 1e-3
-    lead_s: float = 1.0
+    lead_s: Optional[float] = None
     seed: int = 0
     signoff: SignOff = field(default_factory=SignOff)
 
@@ -94,7 +97,7 @@ class CampaignConfig:
         _check("tolerance_pct", _finite(self.tolerance_pct) and self.tolerance_pct > 0, self.tolerance_pct)
         _check("initial_level", _finite(self.initial_level) and 0 < self.initial_level <= 1, self.initial_level)
         _check("band", len(band) == 2 and all(map(_finite, band)) and 0 <= band[0] < band[1], band)
-        _check("identification_s", _finite(self.identification_s) and self.identification_s > 0,
+        _check("identification_s", _finite(self.identification_s) and self.identification_s >= 0,
                self.identification_s)
         _check("identification_level", _finite(self.identification_level) and 0 < self.identification_level <= 1,
                self.identification_level)
@@ -102,11 +105,16 @@ class CampaignConfig:
             rms = np.asarray(self.identification_rms, dtype=np.float64).ravel()
             _check("identification_rms", rms.size > 0 and bool(np.all(np.isfinite(rms) & (rms > 0))),
                    self.identification_rms)
-        _check("f_corner", _finite(self.f_corner) and self.f_corner > 0, self.f_corner)
-        _check("nfft", isinstance(self.nfft, (int, np.integer)) and self.nfft >= 16, self.nfft)
+        _check("f_corner", _finite(self.f_corner) and self.f_corner >= 0, self.f_corner)
+        _check("nfft", isinstance(self.nfft, (int, np.integer)) and not isinstance(self.nfft, bool)
+               and (self.nfft == 0 or self.nfft >= 16), self.nfft)
         _check("rcond", _finite(self.rcond) and 0 < self.rcond < 1, self.rcond)
-        _check("lead_s", _finite(self.lead_s) and self.lead_s >= 0, self.lead_s)
+        _check("lead_s", self.lead_s is None or (_finite(self.lead_s) and self.lead_s >= 0), self.lead_s)
         _check("seed", isinstance(self.seed, (int, np.integer)) and 0 <= self.seed < 2**63, self.seed)
+
+    def scales(self, sample_rate: float) -> CampaignScales:
+        """The lengths and frequencies of this campaign on a rig at ``sample_rate`` (:mod:`.scales`)."""
+        return campaign_scales(self, sample_rate)
 
     @property
     def updates_impedance(self) -> bool:

@@ -8,7 +8,7 @@ inner product (eq 39 is relative per channel).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional, Protocol
+from typing import Any, Optional, Protocol
 
 import numpy as np
 
@@ -21,8 +21,10 @@ from .checks import CampaignError
 class FrameSettings(Protocol):
     """What the frame takes from the campaign's configuration (a ``CampaignConfig``)."""
 
-    lead_s: float
     initial_level: float
+    band: tuple[float, float]
+
+    def scales(self, sample_rate: float) -> Any: ...
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,7 @@ class CampaignContext:
     """
 
     initial_level: float      # the initial drive's level (u0 = level Z r)
+    band: tuple[float, float]  # the control band (f_lo, f_hi), Hz
     sample_rate: float
     target: np.ndarray        # the target section, samples x response channels
     lead: int                 # lead-in (= lead-out) samples
@@ -122,11 +125,12 @@ def make_context(target: np.ndarray, config: FrameSettings, sample_rate: float) 
     if np.any(rms <= 0):
         c = int(np.flatnonzero(rms <= 0)[0])
         raise CampaignError(f"target: channel {c + 1} is all zero (its relative error is undefined)")
-    lead = int(round(config.lead_s * fs))
+    lead = int(round(config.scales(fs).lead_s * fs))
     n = target.shape[0] + 2 * lead
     taper = np.ones(n)
     if lead > 0:
         edge = cosine_taper(2 * lead, lead)[:lead]
         taper[:lead] = edge
         taper[n - lead:] = edge[::-1]
-    return CampaignContext(initial_level=float(config.initial_level), sample_rate=fs, target=target, lead=lead, taper=taper, weights=1.0 / rms)
+    return CampaignContext(initial_level=float(config.initial_level),
+                           band=(float(config.band[0]), float(config.band[1])), sample_rate=fs, target=target, lead=lead, taper=taper, weights=1.0 / rms)

@@ -20,7 +20,7 @@ from typing import Optional, Union
 import numpy as np
 
 from ..ilc import optimal_gain
-from ..stepgains import apply_gains, band_gains, band_lines, clip_gains, positive, trusted_gains
+from ..stepgains import apply_gains, band_gains, band_lines, clip_gains, log_band_edges, positive, trusted_gains
 from .checks import check, finite, fraction_range
 from .context import CampaignContext
 from .pair import Pair
@@ -75,8 +75,11 @@ class BandGainOptions(GainOptions):
 
     Parameters
     ----------
-    edges_hz : tuple of float
-        Band edges, Hz, ascending (lines above the last edge get no gain).
+    bands_per_decade : float
+        Gain bands a decade of the control band: the bands are log-spaced between its edges
+        (:func:`~ilc_drivefile.core.stepgains.log_band_edges`), the first from 0; every line
+        up to the band's upper edge, where Z acts, has a gain. 2.2 a decade makes the 0.25-50 Hz
+        band five bands (0, 0.72, 2.1, 6.0, 17, 50 Hz).
     fallback_gain : float
         The classical gain played where the measured gains give no step: a band whose hindsight
         gain collapsed to zero plays it on the next step, and the safeguard's first halving plays
@@ -89,7 +92,7 @@ class BandGainOptions(GainOptions):
         (lo, hi), 0 <= lo < hi <= 1.
     """
 
-    edges_hz: tuple[float, ...] = (0.0, 1.0, 3.0, 8.0, 16.0, 50.0)
+    bands_per_decade: float = 2.2
     fallback_gain: float = 0.0
     coherence_shrink: bool = False
     coherence_trust: tuple[float, float] = (0.3, 0.6)
@@ -98,10 +101,8 @@ class BandGainOptions(GainOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        edges = tuple(float(b) if finite(b) else b for b in self.edges_hz)
-        check("qnilc.gains.band.edges_hz", len(edges) >= 2 and all(map(finite, edges))
-              and bool(np.all(np.diff(np.asarray(edges, dtype=float)) > 0)), self.edges_hz, "ascending, at least 2")
-        object.__setattr__(self, "edges_hz", edges)
+        check("qnilc.gains.band.bands_per_decade", finite(self.bands_per_decade)
+              and 0.1 <= self.bands_per_decade <= 20, self.bands_per_decade, "0.1 to 20")
         check("qnilc.gains.band.fallback_gain", finite(self.fallback_gain)
               and 0 <= self.fallback_gain <= self.max_gain, self.fallback_gain, "0 <= fallback_gain <= max_gain")
         object.__setattr__(self, "coherence_trust",
@@ -160,7 +161,8 @@ class BandGains(GlobalGain):
     def __init__(self, options: BandGainOptions, ctx: CampaignContext) -> None:
         super().__init__(options, ctx)     # type: ignore[arg-type]
         self.opt: BandGainOptions = options
-        self.band_index = band_lines(ctx.num_samples, ctx.sample_rate, list(options.edges_hz))
+        self.edges = log_band_edges(ctx.band, options.bands_per_decade)
+        self.band_index = band_lines(ctx.num_samples, ctx.sample_rate, self.edges)
         used = np.flatnonzero(self.band_index >= 0)
         self.lines = int(used[-1]) + 1 if used.size else 0
 

@@ -49,18 +49,20 @@ def identification_noise(config: CampaignConfig, sample_rate: float, rms: np.nda
                          rng: np.random.Generator) -> np.ndarray:
     """White-pink noise (section V, [3]) for ``config``: samples x drive channels.
 
-    White from the band's lower edge to ``f_corner``, pink (1/f) up to the band's upper edge
-    (at most 0.45 x the sample rate), each channel scaled to its ``rms``.
+    White from the band's lower edge to the corner, pink (1/f) up to the band's upper edge
+    (at most 0.45 x the sample rate), each channel scaled to its ``rms``; length and corner
+    from :meth:`~.config.CampaignConfig.scales`.
     """
-    n = int(round(config.identification_s * sample_rate))
-    if n < 4 * config.nfft:
-        raise CampaignError(f"identification_s: {config.identification_s:g} s gives fewer than 4 segments "
-                            f"of nfft={config.nfft}")
+    sc = config.scales(sample_rate)
+    n = int(round(sc.identification_s * sample_rate))
+    if n < 4 * sc.nfft:
+        raise CampaignError(f"identification_s: {sc.identification_s:g} s gives fewer than 4 segments "
+                            f"of nfft={sc.nfft}")
     if config.band[0] >= 0.45 * sample_rate:
         raise CampaignError(f"band_low_hz: {config.band[0]:g} Hz is above 0.45 x the rig's sample rate "
                             f"{sample_rate:g} Hz")
     f_max = min(config.band[1], 0.45 * sample_rate)
-    return white_pink_noise(n, len(rms), sample_rate, f_min=config.band[0], f_corner=config.f_corner,
+    return white_pink_noise(n, len(rms), sample_rate, f_min=config.band[0], f_corner=min(sc.f_corner, f_max),
                             f_max=f_max, rms=rms, rng=rng)
 
 
@@ -80,7 +82,7 @@ def check_noise_within_limits(noise: np.ndarray, limits: Optional[np.ndarray]) -
 def estimate_from_playout(noise: np.ndarray, response: np.ndarray, sample_rate: float,
                           config: CampaignConfig) -> FrfEstimate:
     """The H1 FRF estimate (eq 1's G, section V) of an identification playout."""
-    return h1_frf(noise, response, sample_rate, nfft=config.nfft)
+    return h1_frf(noise, response, sample_rate, nfft=config.scales(sample_rate).nfft)
 
 
 def identify(rig: Any, config: Optional[CampaignConfig] = None, *,

@@ -14,7 +14,7 @@ from dataclasses import replace
 from .gainrules import BandGainOptions
 from .qnilcoptions import Estimating, ModelOptions, QnilcOptions, ScheduleOptions, StepMode
 from .safeguard import SafeguardOptions
-from .shapers import (BandChannelGainOptions, ChannelGainOptions, ContactOptions, InitialShapeOptions,
+from .shapers import (BandChannelGainOptions, ChannelGainOptions, ContactOptions, DriftOptions, InitialShapeOptions,
                       NonlinearityGateOptions, WindowGainOptions)
 
 PAPER = QnilcOptions()
@@ -29,7 +29,7 @@ COMPLEX_BAND = replace(
     model=ModelOptions(broyden=False),
     gains=BandGainOptions(initial_trust=0.5, fallback_gain=0.5, coherence_shrink=True),
     shapers=(InitialShapeOptions(share=0.4), NonlinearityGateOptions(threshold=0.1), WindowGainOptions(),
-             ChannelGainOptions(), BandChannelGainOptions(), ContactOptions()),
+             ChannelGainOptions(), BandChannelGainOptions(), ContactOptions(), DriftOptions()),
     safeguard=SafeguardOptions(backtrack=True),
 )
 

@@ -76,6 +76,8 @@ class QnilcStrategy:
         assert state.response is not None and state.drive is not None
         pair = Pair(ctx, ctx.tracking_error(state.response), response - state.response, self.gains.lines,
                     planned=step.planned, played=step.gains, shaped=tuple(filter(None, step.shaped.split(","))))
+        for shaper in self.shapers:
+            shaper.correct(pair, ctx, state)
         if request.purpose == "estimating":                # eqs 25-26
             step.gains = step.equiv = self.gains.measure(pair, np.array([step.lam]))[0]
             step.pending = "begin"

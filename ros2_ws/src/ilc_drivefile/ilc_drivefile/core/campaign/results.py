@@ -83,7 +83,8 @@ class CampaignResult:
     failure: Optional[Failure] = None
     final_drive: Optional[np.ndarray] = None      # the last accepted drive, as played
     final_response: Optional[np.ndarray] = None   # its response, target section
-    limited: list[dict[str, Any]] = field(default_factory=list)   # steps scaled back into the rig's limits
+    limited: list[dict[str, Any]] = field(default_factory=list)   # steps projected onto the rig's limits
+    limits: Optional[dict[str, Any]] = None       # where the final drive sits at its limits (:func:`.runner.limits_report`)
 
     @property
     def failed(self) -> bool:

@@ -20,7 +20,7 @@ from .context import CampaignContext, make_context
 from .driveends import zero_ends
 from .identify import (campaign_impedance, check_noise_within_limits, drive_channel_count, estimate_from_playout,
                        identification_noise, identification_rms)
-from .limits import LimitGuard, LimitScale
+from .limits import LimitGuard, LimitScale, at_limit_windows, band_kernel, flank_samples
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
 from .rigcheck import target_for_rig
@@ -30,7 +30,7 @@ from .state import CampaignState
 from .strategy import ClassicalStrategy, PlayoutRequest, UpdateStrategy
 
 StopCheck = Callable[[], Optional[str]]
-#: a step the limits scale below this fraction is not played: the campaign stops there
+#: a step a predicted response limit scales below this fraction is not played: the campaign stops there
 MIN_LIMIT_SCALE = 0.02
 
 
@@ -80,6 +80,8 @@ class CampaignRunner:
         self.num_drives = self._num_drives(rig)
         self.initial_drive = self._check_initial_drive(initial_drive)
         self.guard = LimitGuard(getattr(rig, "drive_limits", None), getattr(rig, "response_limits", None))
+        self.flank = flank_samples(self.ctx.sample_rate, self.ctx.band[1])
+        self.kernel = band_kernel(self.ctx.sample_rate, self.ctx.band[1])
 
     # -- set-up (everything checked before the first playout) ----------------------------
     def _new_state(self, estimate: Optional[FrfEstimate]) -> CampaignState:
@@ -166,29 +168,41 @@ class CampaignRunner:
         return request if drive is request.drive else replace(request, drive=drive)
 
     def _limit(self, request: PlayoutRequest) -> Optional[PlayoutRequest]:
-        """The request kept inside the rig's limits (None: the step would have to vanish)."""
-        st = self.state
+        """The request kept inside the rig's limits (:mod:`.limits`: projected where a limit binds;
+        None: a step a predicted response limit scales to nothing)."""
+        st, ctx = self.state, self.ctx
         now = st.drive if st.drive is not None else np.zeros_like(request.drive)
         if st.estimate is not None and self.guard.needs_estimate:
-            self.guard.use_estimate(st.estimate, self.ctx.sample_rate, self.ctx.num_samples, self.cfg.band)
-        lim = self.guard.check(now, request.drive, st.response)
+            self.guard.use_estimate(st.estimate, ctx.sample_rate, ctx.num_samples, self.cfg.band, self.cfg.rcond)
+        proj = self.guard.project(now, request.drive, st.response, ctx.taper, self.kernel)
+        lim = proj.limit
         if not lim.limited:
             return request
         name = self._channel_name(lim)
         self.result.limited.append({"purpose": request.purpose, "iteration": int(request.iteration),
-                                    "kind": lim.kind, "channel": name, "scale": float(lim.scale)})
+                                    "kind": lim.kind, "channel": name, "scale": float(lim.scale),
+                                    "samples": self._samples_by_name(lim)})
         self.obs.step_limited(request.purpose, request.iteration, lim, name)
         if lim.scale < MIN_LIMIT_SCALE:
             st.finish(f"limit: the {request.purpose} step of iteration {request.iteration} would cross the "
-                      f"{lim.kind} limit of {self._channel_name(lim)} (scale {lim.scale:.3g})")
+                      f"{lim.kind} limit of {name} (scale {lim.scale:.3g})")
             return None
-        return self.strategy.rescale(self.ctx, st, request, lim.scale)
+        projected = replace(request, drive=proj.drive)
+        return projected if lim.scale >= 1.0 else self.strategy.rescale(ctx, st, projected, lim.scale)
 
     def _channel_name(self, lim: LimitScale) -> str:
         names = getattr(self.rig, "drive_channels" if lim.kind == "drive" else "response_channels", None)
         if names is not None and 0 <= lim.channel < len(names):
             return str(names[lim.channel])
         return f"{lim.kind} channel {lim.channel + 1}"
+
+    def _samples_by_name(self, lim: LimitScale) -> dict[str, int]:
+        """Per channel name (drive and predicted response), the samples beyond its limit in the proposal."""
+        out: dict[str, int] = {}
+        for kind, counts in lim.samples.items():
+            for c, n in counts.items():
+                out[self._channel_name(replace(lim, kind=kind, channel=c))] = int(n)
+        return out
 
     def _play(self, purpose: str, iteration: int, drive: np.ndarray) -> Playout:
         reason = self.stop()
@@ -322,7 +336,55 @@ class CampaignRunner:
         if res.iterations:
             last = res.iterations[-1]
             res.final_drive, res.final_response = last.drive, last.response
+        if st.drive is not None and st.response is not None and self.result.limited:
+            res.limits = limits_report(self.ctx, st.drive, st.response, self.guard.drive_limits,
+                                       self.guard.response_limits, self.flank, getattr(self.rig, "drive_channels", None),
+                                       getattr(self.rig, "response_channels", None))
+            if res.limits["binding"] and not res.converged and res.failure is None:
+                res.stop_reason = f"{res.stop_reason}; {res.limits['summary']}"
         return res
+
+
+def limits_report(ctx: CampaignContext, drive: np.ndarray, response: np.ndarray, drive_limits: Optional[np.ndarray],
+                  response_limits: Optional[np.ndarray], flank: int, drive_names: Optional[list] = None,
+                  response_names: Optional[list] = None) -> dict:
+    """Where the final drive (or its response) sits at its limits and how much of the error left
+    is theirs: per channel the samples at its limit (a response within 1 % of it); per response
+    channel the share (%) of its squared error (eq 39's) within ``flank`` samples of them."""
+    d_names = drive_names or [f"drive channel {c + 1}" for c in range(drive.shape[1])]
+    r_names = response_names or [f"response channel {c + 1}" for c in range(response.shape[1])]
+    at = at_limit_windows(drive, drive_limits, flank, tolerance=1e-3)
+    channels = _at_limit(drive, drive_limits, d_names, 1e-3)
+    sec = response[ctx.section]
+    if response_limits is not None and np.size(response_limits) == response.shape[1]:
+        channels.update(_at_limit(sec, response_limits, r_names, 1e-2))
+        near = np.zeros(response.shape[0], dtype=bool)
+        near[ctx.section] = at_limit_windows(sec, response_limits, flank, tolerance=1e-2)
+        at |= near
+    e = ctx.error(response)
+    total = np.einsum("ij,ij->j", e, e)
+    inside = np.einsum("ij,ij->j", e[at], e[at]) if at.any() else np.zeros(e.shape[1])
+    share = {str(r_names[c]): round(float(100.0 * inside[c] / total[c]) if total[c] > 0 else 0.0, 2)
+             for c in range(e.shape[1])}
+    summary = ""
+    if channels:
+        worst = max(share, key=share.get)
+        summary = (f"the limits bind on {', '.join(f'{k} ({v} samples)' for k, v in channels.items())}; "
+                   f"{share[worst]:.1f} % of the error left in {worst} lies where they do")
+    return {"binding": bool(channels), "channels_at_limit": channels, "error_share_pct": share, "summary": summary}
+
+
+def _at_limit(x: np.ndarray, limits: Optional[np.ndarray], names: list, tolerance: float) -> dict[str, int]:
+    """Per channel name, the samples of ``x`` within ``tolerance`` of its limit (channels with none left out)."""
+    if limits is None or np.size(limits) != x.shape[1]:
+        return {}
+    lim = np.asarray(limits, dtype=np.float64)
+    out = {}
+    for c in range(x.shape[1]):
+        n = int(np.count_nonzero(np.abs(x[:, c]) >= lim[c] * (1.0 - tolerance)))
+        if n:
+            out[str(names[c])] = n
+    return out
 
 
 def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] = None,
@@ -371,8 +433,8 @@ def run_campaign(rig: Rig, target: np.ndarray, config: Optional[CampaignConfig] 
         Configuration and target errors (a target that does not fit the rig's channels or
         sample rate included) raise :class:`CampaignError` before anything is played.
         A drive that would cross the rig's ``drive_limits`` (or whose response predicted
-        through the FRF would cross its ``response_limits``) is scaled back before it is
-        played (observer hook ``step_limited``), or the campaign stops there.
+        through the FRF would cross its ``response_limits``) is projected onto the limits before it is
+        played (observer hook ``step_limited``; :mod:`.limits`).
     """
     cfg = config or CampaignConfig()
     if not isinstance(cfg, CampaignConfig):

@@ -9,6 +9,7 @@ part                     what it does
 ``channel-gains``        ... and per channel by its hindsight gain relative to the pooled one
 ``band-channel-gains``   the same per gain band and channel, on the error's spectrum
 ``contact-windows``      the next error scaled down where a stop answered far more than predicted
+``drift``                a rig's gain change per playout, out of the pairs and into the next step
 =======================  ===================================================================
 """
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 from .base import Shaper, ShaperOptions
 from .channelgains import BandChannelGainOptions, BandChannelGains, ChannelGainOptions, ChannelGains
 from .contact import ContactOptions, ContactWindows
+from .drift import Drift, DriftOptions
 from .gate import NonlinearityGate, NonlinearityGateOptions
 from .initialshape import InitialShape, InitialShapeOptions
 from .windowgains import WindowGainOptions, WindowGains
@@ -25,7 +27,8 @@ SHAPERS: dict[str, tuple[type[ShaperOptions], type[Shaper]]] = {
     o.part: (o, s) for o, s in (
         (InitialShapeOptions, InitialShape), (NonlinearityGateOptions, NonlinearityGate),
         (WindowGainOptions, WindowGains), (ChannelGainOptions, ChannelGains),
-        (BandChannelGainOptions, BandChannelGains), (ContactOptions, ContactWindows))}
+        (BandChannelGainOptions, BandChannelGains), (ContactOptions, ContactWindows),
+        (DriftOptions, Drift))}
 
 __all__ = ["SHAPERS", "Shaper", "ShaperOptions", "InitialShapeOptions", "NonlinearityGateOptions",
-           "WindowGainOptions", "ChannelGainOptions", "BandChannelGainOptions", "ContactOptions"]
+           "WindowGainOptions", "ChannelGainOptions", "BandChannelGainOptions", "ContactOptions", "DriftOptions"]

@@ -4,6 +4,8 @@ A shaper acts at up to three points of the step (:mod:`..qnilc`):
 
 * :meth:`Shaper.plan` — once, on the planned first step made from the initial playout (it may
   add to that step's direction);
+* :meth:`Shaper.correct` — on every played pair, before its gains are measured (it may change
+  the pair's response change, e.g. take a drift out of it);
 * :meth:`Shaper.shape` — on every later step, on the error the direction d = Z e is made from
   (scaled per window and channel in place, or given a scale per band and channel);
 * :meth:`Shaper.learn` — after every accepted step, from the played pair: what it does on
@@ -56,6 +58,9 @@ class Shaper:
 
     def plan(self, ctx: CampaignContext, state: CampaignState, first: FirstStep) -> None:
         """The planned first step (from the initial pair) is being made."""
+
+    def correct(self, pair: Pair, ctx: CampaignContext, state: CampaignState) -> None:
+        """A played pair, before its gains are measured (``state`` still at its start)."""
 
     def shape(self, error: ShapedError, ctx: CampaignContext, state: CampaignState) -> bool:
         """Scale the next step's error; True if this shaper changed it."""

@@ -49,8 +49,9 @@ class ContactOptions(ShaperOptions):
 
     Parameters
     ----------
-    window_s : float
-        Window length, s (> 0).
+    window_periods : float
+        Window length in periods of the band's upper edge (> 0): 6.25, 0.125 s at 50 Hz (a
+        stop's contact lasts a few of the band's fastest cycles).
     threshold : float
         The local amplification, relative to the channel's own, that marks a contact window (> 1).
     max_share : float
@@ -63,7 +64,7 @@ class ContactOptions(ShaperOptions):
         A window's error is scaled down by at most this factor (>= 1).
     """
 
-    window_s: float = 0.125
+    window_periods: float = 6.25
     threshold: float = 1.5
     max_share: float = 0.1
     min_excess: float = 0.5
@@ -75,7 +76,8 @@ class ContactOptions(ShaperOptions):
 
     def __post_init__(self) -> None:
         name = f"qnilc.{self.part}"
-        check(f"{name}.window_s", finite(self.window_s) and self.window_s > 0, self.window_s)
+        check(f"{name}.window_periods", finite(self.window_periods) and self.window_periods > 0,
+              self.window_periods)
         check(f"{name}.threshold", finite(self.threshold) and self.threshold > 1, self.threshold)
         check(f"{name}.max_share", finite(self.max_share) and 0 < self.max_share <= 1, self.max_share)
         check(f"{name}.min_excess", finite(self.min_excess) and 0 <= self.min_excess <= 1, self.min_excess)
@@ -98,7 +100,7 @@ class ContactWindows(Shaper):
         scale = self.memory(state).scale
         if scale is None or not np.any(scale != 1.0):
             return False
-        scale_in_place(error.samples, scale, window_length(self.opt.window_s, ctx.sample_rate))
+        scale_in_place(error.samples, scale, window_length(self.opt.window_periods, ctx.band[1], ctx.sample_rate))
         return True
 
     def learn(self, pair: Pair, ctx: CampaignContext, state: CampaignState) -> None:
@@ -113,7 +115,7 @@ class ContactWindows(Shaper):
         accuracy), its window sums with dy, and :func:`contact_scale`."""
         assert self.gains.band_index is not None and pair.played is not None
         n, m = pair.change.shape
-        window = window_length(self.opt.window_s, ctx.sample_rate)
+        window = window_length(self.opt.window_periods, ctx.band[1], ctx.sample_rate)
         lines = self.gains.lines
         band = self.gains.band_index[:lines]
         per_line = np.where(band >= 0, np.asarray(pair.played)[np.clip(band, 0, None)], 0.0)

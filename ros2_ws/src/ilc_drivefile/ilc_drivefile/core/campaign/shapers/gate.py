@@ -53,6 +53,8 @@ class NonlinearityGate(Shaper):
         if pair.planned and self.gains.lines > 0:
             mem.index = self._index(pair)
         pair.notes["nonlinear"] = mem.index is not None and float(np.max(mem.index)) >= self.opt.threshold
+        if mem.index is not None:
+            pair.notes["nonlinearity_index"] = float(np.max(mem.index))
 
     def _index(self, pair: Pair) -> np.ndarray:
         """Y0 = R - E0 and Y1 = Y0 + DY on the bands' lines, from the pair's spectra, a channel at a time."""

@@ -5,7 +5,7 @@ saturating valve, friction, the corners of a vehicle) the rig's answer to a smal
 depends on where along the record it is played: the linearisation about the road trajectory
 is time-varying. The step Z e, with one complex gain per band, treats the record as time
 invariant, and what is left after a step is largely that time variation: measured on the
-corner, a real gain per channel and 0.5 s window chosen in hindsight on a played pair leaves
+corner, a real gain per channel and window of 0.5 s (25 periods of the band's 50 Hz) chosen in hindsight on a played pair leaves
 20-30 % less of the vertical error than the band gains did. From each accepted pair this
 shaper measures each window's hindsight gain relative to its channel's, beta_w / beta_c with
 beta = <e, dy> / <dy, dy> (:func:`window_gains`: clipped, shrunk towards 1 where the window's
@@ -38,15 +38,17 @@ class WindowGainOptions(ShaperOptions):
 
     Parameters
     ----------
-    window_s : float
-        Window length, s (> 0).
+    window_periods : float
+        Window length in periods of the band's upper edge (> 0): 25, 0.5 s at 50 Hz; a window
+        holds a few cycles of the slowest error the band gains leave, and the same share of
+        the band at every rate and band.
     range : tuple of float
         (lo, hi), 0 < lo <= 1 <= hi: the range of a window's relative gain.
     first_range : tuple of float
         The same for the gains from the planned first step's pair.
     """
 
-    window_s: float = 0.5
+    window_periods: float = 25.0
     range: tuple[float, float] = (0.5, 2.0)
     first_range: tuple[float, float] = (0.8, 1.25)
 
@@ -54,7 +56,8 @@ class WindowGainOptions(ShaperOptions):
     requires = ("band-gains", "nonlinearity-gate")
 
     def __post_init__(self) -> None:
-        check(f"qnilc.{self.part}.window_s", finite(self.window_s) and self.window_s > 0, self.window_s)
+        check(f"qnilc.{self.part}.window_periods", finite(self.window_periods) and self.window_periods > 0,
+              self.window_periods)
         for name in ("range", "first_range"):
             object.__setattr__(self, name, fraction_range(f"qnilc.{self.part}.{name}", getattr(self, name),
                                                           around_one=True))
@@ -74,7 +77,7 @@ class WindowGains(Shaper):
         gain = self.memory(state).gain
         if gain is None:
             return False
-        scale_in_place(error.samples, gain, window_length(self.opt.window_s, ctx.sample_rate))
+        scale_in_place(error.samples, gain, window_length(self.opt.window_periods, ctx.band[1], ctx.sample_rate))
         return True
 
     def learn(self, pair: Pair, ctx: CampaignContext, state: CampaignState) -> None:
@@ -82,7 +85,7 @@ class WindowGains(Shaper):
         mem.gain = None
         if not pair.notes.get("nonlinear"):
             return
-        window = window_length(self.opt.window_s, ctx.sample_rate)
+        window = window_length(self.opt.window_periods, ctx.band[1], ctx.sample_rate)
         n, m = pair.change.shape
         cross, power, energy = (np.zeros((n // window, m)) for _ in range(3))
         for c in range(m):                          # a channel at a time: no record-sized copy of e
