@@ -31,7 +31,7 @@ def test_bare_rig_protocol_and_identification_rms():
                                                    identification_rms=[2000, 2000, 20], gain=1.0, max_iterations=3))
     assert res.converged, res.stop_reason
     assert rig.calls == res.total_playouts + 1
-    lead = int(res.config.lead_s * rig.sample_rate)
+    lead = int(res.config.scales(rig.sample_rate).lead_s * rig.sample_rate)
     assert res.final_drive.shape == (target.shape[0] + 2 * lead, 3)   # as played: lead-in + target + lead-out
     assert np.all(res.final_drive[0] == 0) and np.all(res.final_drive[-1] == 0)
 

@@ -17,7 +17,8 @@ from conftest import road_like_target
 def _facts(target: np.ndarray, rig, config):
     from ilc_drivefile.core.campaign.validate import CampaignFacts
     return CampaignFacts(target_samples=target.shape[0], response_channels=len(rig.response_channels),
-                         drive_channels=len(rig.drive_channels), sample_rate=rig.sample_rate, lead_s=config.lead_s)
+                         drive_channels=len(rig.drive_channels), sample_rate=rig.sample_rate,
+                         lead_s=config.scales(rig.sample_rate).lead_s)
 
 
 def _extra(rig) -> dict:

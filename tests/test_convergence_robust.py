@@ -56,7 +56,7 @@ def test_the_default_descends_after_a_rejected_step_on_a_plant_where_a_full_step
 
 
 def rig_section(res) -> slice:
-    lead = int(round(res.config.lead_s * res.sample_rate))
+    lead = int(round(res.config.scales(res.sample_rate).lead_s * res.sample_rate))
     return slice(lead, res.iterations[0].drive.shape[0] - lead)
 
 
@@ -227,7 +227,8 @@ def test_the_first_step_plays_the_initial_gains_to_the_power_of_the_trust(monkey
         res = run_campaign(ScaledInitial(0.625), target, _small(max_iterations=1, qnilc=opt), keep_histories=True)
         first[trust], u0 = res.iterations[1].drive, res.iterations[0].drive
     n = u0.shape[0]
-    bands = band_lines(n, res.sample_rate, list(opt.gains.edges_hz))
+    from ilc_drivefile.core.stepgains import log_band_edges
+    bands = band_lines(n, res.sample_rate, log_band_edges(res.config.band, opt.gains.bands_per_decade))
     d0 = np.fft.rfft(u0, axis=0) / res.config.initial_level          # Z r (tapered): u0 = level Z r
     spec = {t: np.fft.rfft(d, axis=0) for t, d in first.items()}
     strong = np.abs(d0).sum(axis=1) > 1e-3 * np.abs(d0).sum(axis=1).max()

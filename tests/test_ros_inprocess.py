@@ -180,7 +180,7 @@ def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, 
 
 @pytest.mark.parametrize("params,code,word", [
     ([("identification_s", 1.0)], 2, "identification_s"),
-    ([("nfft", 1000000)], 2, "identification_s"),
+    ([("nfft", 1000000), ("identification_s", 64.0)], 2, "identification_s"),
     ([("band_high_hz", 200.0)], 2, "band_high_hz"),
     ([("identification_level", 0.6)], 2, "identification_level"),
     ([], 3, "tripped"),

@@ -202,9 +202,13 @@ def test_limit_guard_in_chunks_with_a_fast_path_equals_the_whole_record_check(mo
         assert largest_scale(now, step, lim) == ref
         if within(lim, now + step):
             assert ref == (1.0, -1, -1)
-        got = LimitGuard(lim, None).check(now, now + step, None)   # its step is (now + step) - now
-        assert got.scale == pytest.approx(ref[0], rel=1e-12) and (got.channel, got.sample) == ref[1:]
-        assert got.kind == ("drive" if ref[0] < 1 else "")
+        proj = LimitGuard(lim, None).project(now, now + step, None, np.ones(n), np.array([1.0]))
+        assert np.all(np.abs(proj.drive) <= lim)
+        assert proj.limit.kind == ("drive" if ref[0] < 1 else "")
+        if ref[0] < 1:
+            assert ref[1] in proj.limit.samples["drive"]                # the binding channel is reported
+        else:
+            assert proj.drive is now + step or np.array_equal(proj.drive, now + step)
 
 
 def test_limit_guard_prediction_equals_the_stored_frf_lines():
@@ -223,13 +227,13 @@ def test_limit_guard_prediction_equals_the_stored_frf_lines():
     inband = freqs <= 50.0
     ref = apply_lines(interpolate_lines(freqs[inband], frf[inband], lines_f[:stored]), step)
     np.testing.assert_allclose(guard.predicted_step(step), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
-    y0 = RNG.standard_normal((n, 2))
+    y0 = 0.2 * RNG.standard_normal((n, 2))                          # inside; the step would cross
     tight = LimitGuard(None, np.array([1.5, 100.0]))
     tight.use_estimate(est, 256.0, n, (0.5, 50.0))
-    got = tight.check(np.zeros((n, 2)), step, y0)
-    want = _largest_scale_reference(y0, ref, np.array([1.5, 100.0]))
-    assert want[0] < 1 and got.kind == "response"
-    assert got.scale == pytest.approx(want[0], rel=1e-9) and (got.channel, got.sample) == want[1:]
+    proj = tight.project(np.zeros((n, 2)), 3.0 * step, y0, np.ones(n), np.array([1.0]))
+    assert proj.limit.kind == "response" and 0 in proj.limit.samples["response"]
+    predicted = y0 + tight.predicted_step(proj.drive) * proj.limit.scale
+    assert np.all(np.abs(predicted[:, 0]) <= 1.5 + 1e-9)             # the prediction kept inside
 
 
 def test_chunked_error_sums_equal_the_whole_record_ones():

@@ -99,7 +99,7 @@ def test_the_scale_is_bounded_and_interpolated_between_window_centres():
     assert per_sample[29 * WINDOW + WINDOW // 2, 0] == 1.0 and per_sample[31 * WINDOW + WINDOW // 2, 0] == 1.0
     assert per_sample[30 * WINDOW, 0] == pytest.approx((1 + 1 / 8) / 2)      # halfway between two centres
     assert np.all(per_sample[:, 1] == 1.0)
-    assert window_length(0.125, 256.0) == 32 and window_length(0.001, 256.0) == 4
+    assert window_length(6.25, 50.0, 256.0) == 32 and window_length(0.001, 50.0, 256.0) == 4
 
 
 def _road(n=8192, channels=2, seed=0):
