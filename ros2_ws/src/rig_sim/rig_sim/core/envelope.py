@@ -54,7 +54,7 @@ RANGES: dict[str, tuple] = {
     "noise_pct": (0.005, 0.05, "log"),             # transducer noise, % of the response RMS
 }
 #: a case's record is at most this many samples x channels (the sweep plays every case ~90 times)
-MAX_SAMPLES_X_CHANNELS = 3_000_000
+MAX_SAMPLES_X_CHANNELS = 2_000_000
 
 
 class LimitCrossed(RuntimeError):
