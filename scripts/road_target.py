@@ -9,6 +9,7 @@ describes the model.  Import it with ``scripts/`` on ``sys.path``; it imports
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from scipy import signal
@@ -195,7 +196,9 @@ def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate
                            road_class: str = "D", speed_kmh: float = 70.0,
                            model: CornerModel = CornerModel(), taper: float = 1.0,
                            cutoff_hz: float = 40.0, oversample: int = 8,
-                           obstacles: tuple[tuple[float, float, float], ...] = ()) -> TimeHistory:
+                           obstacles: tuple[tuple[float, float, float], ...] = (),
+                           accel: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] = manoeuvre,
+                           units: str = "N") -> TimeHistory:
     """Spindle forces of the front-left wheel (dynamic part, preload removed), see the docs.
 
     Vertical: quarter-car (sprung/unsprung mass, spring, damper, radial tyre with footprint
@@ -229,6 +232,11 @@ def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate
     obstacles : tuple of (time_s, height_m, length_m)
         Discrete road features placed where the wheel is at that time: a negative height is a
         pothole, a positive one a bump (flat top, 0.1 m raised-cosine edges).
+    accel : callable
+        ``t -> (ax, ay)``, the vehicle's longitudinal and lateral acceleration [m/s^2]
+        (default :func:`manoeuvre`, the default target's drive).
+    units : str
+        ``N`` (default) or ``kN``: the unit the forces are stated in.
 
     Returns
     -------
@@ -240,7 +248,7 @@ def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate
     fs = sample_rate * oversample
     n_out = int(round(duration * sample_rate))
     t = np.arange(n_out * oversample) / fs
-    ax, ay = manoeuvre(t)
+    ax, ay = accel(t)
     v = speed_kmh / 3.6 + np.cumsum(ax) / fs
     x = np.concatenate(([0.0], np.cumsum(v[:-1]) / fs))
     zr, sr = _road(x, t, road_class, rng, mdl, obstacles)
@@ -265,5 +273,8 @@ def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate
 
     raw = np.column_stack([fx, fy, fz_spindle - static])        # dynamic parts: preload removed
     data = _condition(raw, fs, oversample, cutoff_hz, n_out, taper, sample_rate)
-    return TimeHistory(data=data, sample_rate=sample_rate, channel_names=DEFAULT_TARGET_CHANNELS,
-                       units=DEFAULT_TARGET_UNITS, source=f"synthesize_road_target(seed={seed})")
+    scale = {"N": 1.0, "kN": 1e-3}[units]
+    return TimeHistory(data=data * scale if scale != 1.0 else data, sample_rate=sample_rate,
+                       channel_names=DEFAULT_TARGET_CHANNELS,
+                       units=DEFAULT_TARGET_UNITS if units == "N" else (units,) * len(DEFAULT_TARGET_CHANNELS),
+                       source=f"synthesize_road_target(seed={seed})")

@@ -6,7 +6,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={"ilc_drivefile.data": ["default_target.rsp", "full_vehicle_target.rsp"]},
+    package_data={"ilc_drivefile.data": ["default_target.rsp", "full_vehicle_target.rsp", "example_set/*.rsp",
+                                         "example_set/schedule.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

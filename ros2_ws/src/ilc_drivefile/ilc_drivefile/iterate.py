@@ -32,6 +32,8 @@ from .rigtarget import preparation_lines
 from .ros_rig import RigError
 from .rundir import LAYOUT, RunDirectory
 from .runlog import EchoLogger, echo_wanted
+from .setplan import wants_set
+from .setrun import run_set
 from .stop import StopRequest
 from .streams import console, reopen_closed_fds
 
@@ -95,6 +97,8 @@ def run_iterate(node: IlcNode, out: TextIO = sys.stdout, extra_observers: tuple[
     ``out`` and ``err`` are console streams: once one cannot be written (a closed pipe), the
     console goes silent and the campaign and its files go on (:mod:`.streams`)."""
     out, err = console(out), console(err)
+    if wants_set(node.settings):
+        return run_set(node, out, err, stop, _run_in, extra_observers)
     status, p = checked(node, err, stop)
     if p is None:
         return status

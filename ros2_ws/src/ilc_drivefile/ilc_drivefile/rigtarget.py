@@ -54,6 +54,12 @@ def lead_s(config: Any, sample_rate: float) -> float:
     return float(scales(sample_rate).lead_s) if callable(scales) else float(config.lead_s)
 
 
+def identification_s(config: Any, sample_rate: float) -> float:
+    """The length of the campaign's identification noise on a rig at ``sample_rate``, s."""
+    scales = getattr(config, "scales", None)
+    return float(scales(sample_rate).identification_s) if callable(scales) else float(config.identification_s)
+
+
 def check_floor(target: TimeHistory, report: dict[str, Any], settings: IterateSettings) -> None:
     """InputError for the first channel whose tolerance is not above its out-of-band floor, unless
     the target was band-limited (``target_band_filter``: what is left then, a step at the target's
