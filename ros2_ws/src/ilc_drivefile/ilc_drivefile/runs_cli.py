@@ -38,6 +38,7 @@ from typing import Optional
 from .record.reader import RecordError, Status, purpose_codes, record_events
 from .record.topics import MCAP_NAME
 from .runs_read import WANTED, RunsError, find_drive, resolve_run
+from .runs_sets import refuse_set
 from .runs_view import cmd_compare, cmd_list, cmd_show
 from .streams import console
 
@@ -70,6 +71,7 @@ def cmd_export(args) -> int:
     from .core.files import write_time_history
     from .core.records import TimeHistory
     run = resolve_run(args.run, args.dir)
+    refuse_set(run, "export")
     mcap = run / MCAP_NAME
     if not mcap.exists():
         raise RunsError(f"{run}: no {MCAP_NAME} to export from")

@@ -10,6 +10,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Optional
 
+from .core.driveset import SET_FILE
 from .record.reader import RecordError, Status, iter_messages, purpose_codes, record_events, time_history
 from .record.topics import MCAP_NAME
 
@@ -46,7 +47,7 @@ def resolve_run(run: str, root: str) -> Path:
     try:
         if p.is_file() and p.suffix == ".mcap":
             return p.parent
-        if p.is_dir() and ((p / MCAP_NAME).exists() or (p / "summary.json").exists()):
+        if p.is_dir() and ((p / MCAP_NAME).exists() or (p / "summary.json").exists() or (p / SET_FILE).exists()):
             return p
         q = Path(root) / run
         if q.is_dir():
@@ -66,7 +67,8 @@ def list_runs(root: Path) -> list[Path]:
     out = []
     for p in entries:
         try:
-            if p.is_dir() and not p.is_symlink() and ((p / "summary.json").exists() or (p / MCAP_NAME).exists()):
+            if p.is_dir() and not p.is_symlink() and ((p / "summary.json").exists() or (p / MCAP_NAME).exists()
+                                                      or (p / SET_FILE).exists()):
                 out.append(p)
         except OSError:
             continue

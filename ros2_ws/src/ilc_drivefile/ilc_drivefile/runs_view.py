@@ -4,7 +4,8 @@
 the last iteration k, the final error and the playouts (identification excluded). ``show``: a
 run's header, its sign-off table (:mod:`.report.signoff`, as in report.md), every iteration,
 the playouts in the record, errors, files. ``compare A B``: two runs side by side: what ran,
-the errors per iteration, the playouts and the final sign-off.
+the errors per iteration, the playouts and the final sign-off. A drive set is listed with its
+targets under it and shown as its targets' table (:mod:`.runs_sets`).
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from typing import Any, Optional
 
 from .report.signoff import signoff_text
 from .runs_read import list_runs, resolve_run, run_overview, show_run
+from .runs_sets import is_set, print_set, refuse_set, set_overview, show_set
 
 EXIT_OK = 0
 
@@ -28,7 +30,13 @@ def cmd_list(args) -> int:
     if not runs:
         print(f"{root}: no runs")
         return EXIT_OK
-    rows = [run_overview(r) for r in runs]
+    rows = []
+    for r in runs:
+        if is_set(r):
+            row = set_overview(r)
+            rows += [row] + [{**t, "run": f"  {t['run']}"} for t in row["targets"]]
+        else:
+            rows.append(run_overview(r))
     w = max(3, max(len(r["run"]) for r in rows))
     rw = max(3, max(len(str(r["rig"])) for r in rows))
     mw = max(6, max(len(str(r["method"])) for r in rows))
@@ -88,9 +96,12 @@ def print_run(info: dict[str, Any]) -> None:
 
 
 def cmd_show(args) -> int:
-    info = show_run(resolve_run(args.run, args.dir))
+    run = resolve_run(args.run, args.dir)
+    info = show_set(run) if is_set(run) else show_run(run)
     if args.json:
         print(json.dumps(info, indent=2))
+    elif is_set(run):
+        print_set(info)
     else:
         print_run(info)
     return EXIT_OK
@@ -147,7 +158,10 @@ def compare_lines(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
 
 
 def cmd_compare(args) -> int:
-    a, b = (show_run(resolve_run(r, args.dir)) for r in (args.run_a, args.run_b))
+    runs = [resolve_run(r, args.dir) for r in (args.run_a, args.run_b)]
+    for r in runs:
+        refuse_set(r, "compare")
+    a, b = (show_run(r) for r in runs)
     if args.json:
         keys = ("run", "date", "method", "variant", "gain", "rig", "converged", "converged_at_iteration", "stop_reason",
                 "playouts", "iterations", "signoff", "drive")

@@ -7,10 +7,10 @@ bands, whether it is band-limited to the control band, the sample rate of a CSV 
 column, and its place in the order (docs/driveset.md):
 
 * a YAML file (``.yaml``/``.yml``): ``targets:``, a list of mappings with the keys of :data:`KEYS`;
-* a CSV file (``.csv``): a header naming those keys (``file`` required), one row per target; list
-  values (the sign-off bands, per-channel tolerances) are numbers separated by spaces; ``#`` starts a
-  comment line;
-* target files separated by commas (every target with the set's parameters).
+* a CSV file (``.csv``) whose header names those keys (``file`` required; a CSV without a ``file``
+  column is a target), one row per target; list values (the sign-off bands, per-channel
+  tolerances) are numbers separated by spaces; ``#`` starts a comment line;
+* target files separated by commas (every target with the set's parameters), or one target file.
 
 Files are relative to the schedule's directory. Targets are iterated in the order of their
 ``order`` values, or as listed when none has one. Any problem is an :class:`InputError` naming the
@@ -84,7 +84,7 @@ def read_schedule(spec: str) -> DriveSet:
     if spec == EXAMPLE:
         spec = str(example_schedule())
     suffix = Path(spec).suffix.lower()
-    if suffix in (".yaml", ".yml", ".csv"):
+    if "," not in spec and (suffix in (".yaml", ".yml") or (suffix == ".csv" and _is_csv_schedule(Path(spec)))):
         path = Path(spec)
         try:
             text = path.read_text(encoding="utf-8")
@@ -96,6 +96,18 @@ def read_schedule(spec: str) -> DriveSet:
         return _drive_set(rows, spec, path.parent)
     files = [f.strip() for f in spec.split(",") if f.strip()]
     return _drive_set([{"file": f} for f in files], "drive_set", Path("."))
+
+
+def _is_csv_schedule(path: Path) -> bool:
+    """Whether a ``.csv`` file is a schedule (its header has a ``file`` column), not a CSV target."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.strip() and not line.lstrip().startswith("#"):
+                    return "file" in [c.strip() for c in line.strip().split(",")]
+    except OSError:
+        return True          # reading it as a schedule says why it cannot be read
+    return True
 
 
 def _yaml_rows(text: str, source: str) -> list[dict[str, Any]]:

@@ -210,7 +210,8 @@ class CampaignRecorder(Observer):
             with_target = window >= 0 and window not in self._target_windows
             if with_target:
                 self._target_windows.add(window)
-            event = {"event": "playout", "t_s": round(cur["t0"], 9), "seq": seq, "purpose": purpose,
+            event = {"event": "playout", "t_s": round(cur["t0"], 9),
+                     **({"target": self.target_name} if self.target_name else {}), "seq": seq, "purpose": purpose,
                      "iteration": k, "drive_id": did, "samples": int(drive.shape[0]),
                      "seconds": float(playout.seconds), "t0_s": cur["t0"], "t_start_ns": self.timeline.t_start_ns}
             job = PlayoutJob(seq, purpose, self._codes[purpose], k, cur["t0"], drive, response, dtype,
