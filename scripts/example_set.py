@@ -25,13 +25,17 @@ CUTOFF_HZ = 100.0
 
 
 def _weave(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Constant speed, a gentle weave: 0.15 g at 0.25 Hz."""
-    return np.zeros_like(t), 0.15 * G * np.sin(2 * np.pi * 0.25 * t) * _pulse(t, 1.0, 15.0, 1.0)
+    """A driver on a rough section: braking and accelerating at +-0.25 g (0.15 Hz) while weaving at
+    +-0.3 g (0.25 Hz)."""
+    window = _pulse(t, 1.0, 15.0, 1.0)
+    return (0.25 * G * np.sin(2 * np.pi * 0.15 * t) * window, 0.3 * G * np.sin(2 * np.pi * 0.25 * t) * window)
 
 
 def _brake_before_pothole(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A light brake (0.2 g, 1.5-3.0 s) before the pothole in a gentle left-hand bend (0.2 g, 0.5-11.5 s)."""
-    return -0.2 * G * _pulse(t, 1.5, 3.0, 0.3), 0.2 * G * _pulse(t, 0.5, 11.5, 1.5)
+    """Braking at 0.5 g (1.5-3.2 s) before the pothole, accelerating at 0.3 g out of it (5.0-7.0 s), through
+    a left-hand bend at 0.4 g (0.5-5.5 s) and a right-hand one at 0.4 g (6.5-11.0 s)."""
+    ax = -0.5 * G * _pulse(t, 1.5, 3.2, 0.35) + 0.3 * G * _pulse(t, 5.0, 7.0, 0.4)
+    return ax, 0.4 * G * _pulse(t, 0.5, 5.5, 0.8) - 0.4 * G * _pulse(t, 6.5, 11.0, 0.8)
 
 
 def _brake_and_corner(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,11 +48,13 @@ def _brake_and_corner(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 #: name -> (what it is, synthesis keyword arguments)
 EVENTS: dict[str, tuple[str, dict]] = {
-    "rough_road": ("proving-ground rough road: ISO 8608 class D at 50 km/h with a gentle weave, 16 s",
+    "rough_road": ("proving-ground rough road: ISO 8608 class D at 50 km/h, braking and accelerating while "
+                   "weaving, 16 s",
                    dict(seed=101, duration=16.0, road_class="D", speed_kmh=50.0, accel=_weave)),
-    "pothole": ("a pothole (25 mm deep, 0.4 m long) at 4 s and a bump (20 mm, 0.3 m) at 8 s on a smooth class B "
-                "road at 40 km/h in a gentle bend, braking lightly before the pothole, 12 s",
-                dict(seed=202, duration=12.0, road_class="B", speed_kmh=40.0, accel=_brake_before_pothole,
+    "pothole": ("a pothole (25 mm deep, 0.4 m long) at 4 s and a bump (20 mm, 0.3 m) at 8 s on a class C road at "
+                "40 km/h through a left-hand and a right-hand bend, braking before the pothole and accelerating out of "
+                "it, 12 s",
+                dict(seed=202, duration=12.0, road_class="C", speed_kmh=40.0, accel=_brake_before_pothole,
                      obstacles=((4.0, -0.025, 0.4), (8.0, 0.02, 0.3)))),
     "brake_corner": ("hard braking from 80 km/h at 0.8 g, a left-hand corner at 0.6 g and a right-hand one at "
                      "0.5 g on a class C road, 20 s",

@@ -232,11 +232,8 @@ def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate
     obstacles : tuple of (time_s, height_m, length_m)
         Discrete road features placed where the wheel is at that time: a negative height is a
         pothole, a positive one a bump (flat top, 0.1 m raised-cosine edges).
-    accel : callable
-        ``t -> (ax, ay)``, the vehicle's longitudinal and lateral acceleration [m/s^2]
-        (default :func:`manoeuvre`, the default target's drive).
-    units : str
-        ``N`` (default) or ``kN``: the unit the forces are stated in.
+    accel, units : callable, str
+        ``t -> (ax, ay)`` [m/s^2] (default :func:`manoeuvre`); ``N`` (default) or ``kN``.
 
     Returns
     -------
@@ -273,8 +270,13 @@ def synthesize_road_target(seed: int = 8608, duration: float = 21.0, sample_rate
 
     raw = np.column_stack([fx, fy, fz_spindle - static])        # dynamic parts: preload removed
     data = _condition(raw, fs, oversample, cutoff_hz, n_out, taper, sample_rate)
-    scale = {"N": 1.0, "kN": 1e-3}[units]
-    return TimeHistory(data=data * scale if scale != 1.0 else data, sample_rate=sample_rate,
-                       channel_names=DEFAULT_TARGET_CHANNELS,
-                       units=DEFAULT_TARGET_UNITS if units == "N" else (units,) * len(DEFAULT_TARGET_CHANNELS),
-                       source=f"synthesize_road_target(seed={seed})")
+    return _history(data, sample_rate, units, f"synthesize_road_target(seed={seed})")
+
+
+def _history(data: np.ndarray, sample_rate: float, units: str, source: str) -> TimeHistory:
+    """The spindle forces [N] as a time history in ``units`` (``N`` or ``kN``)."""
+    if units == "N":
+        return TimeHistory(data=data, sample_rate=sample_rate, channel_names=DEFAULT_TARGET_CHANNELS,
+                           units=DEFAULT_TARGET_UNITS, source=source)
+    return TimeHistory(data=data * {"kN": 1e-3}[units], sample_rate=sample_rate, channel_names=DEFAULT_TARGET_CHANNELS,
+                       units=(units,) * len(DEFAULT_TARGET_CHANNELS), source=source)

@@ -66,6 +66,16 @@ def test_the_shipped_example_schedule_names_three_files_that_exist():
     assert all(Path(t.file).is_file() for t in ds.targets)
 
 
+def test_the_example_sets_files_are_rebuilt_byte_for_byte():
+    import subprocess
+    import sys
+    from conftest import REPO
+    out = subprocess.run([sys.executable, str(REPO / "scripts" / "make_example_set"), "--check"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.stdout.count("matches a fresh build") == 3
+
+
 def test_the_set_summary_totals_its_targets():
     ds = read_schedule("a.rsp,b.rsp")
     s1 = {"converged": True, "converged_at_iteration": 3, "playouts": {"identification": 1, "total": 4},

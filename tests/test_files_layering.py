@@ -30,8 +30,8 @@ ALLOWED = {
     "targets": {"records", "rpc3"},
 }
 SCRIPTS = [REPO / "scripts" / "road_target.py", REPO / "scripts" / "vehicle_target.py",
-           REPO / "scripts" / "make_default_target",
-           REPO / "scripts" / "benchmark_files"]
+           REPO / "scripts" / "make_default_target", REPO / "scripts" / "example_set.py",
+           REPO / "scripts" / "make_example_set", REPO / "scripts" / "benchmark_files"]
 
 
 def _tree(path: Path) -> ast.Module:

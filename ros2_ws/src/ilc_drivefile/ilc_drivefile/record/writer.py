@@ -14,6 +14,9 @@ An existing record at ``path`` is continued, never overwritten (``resume=None``,
 drive ids are taken up from its events (:mod:`.resume`). A new run directory has no record,
 so this happens when a campaign is resumed in its run directory.
 
+In a drive set, ``target_name`` (the target's name) is on every message of the record: the
+headers' ``frame_id`` and a ``target`` field in every JSON message (empty outside a set).
+
 Precision: with ``precision="float32"`` (the default) the target, drives, responses and
 frames are stored at float32 precision (a 24-bit mantissa, 6e-8 relative: the precision of an RPC III
 FLOATING_POINT drive file) in the messages' float64 fields, which zstd then compresses to
@@ -67,15 +70,13 @@ class CampaignRecorder(Observer):
                  full_error: bool = False, compression_level: int = 3, max_queued_playouts: int = 2,
                  fsync: bool = True, start_time_ns: Optional[int] = None, resume: Optional[bool] = None,
                  target_name: str = "") -> None:
-        """``target_name``: in a drive set, the target's name, on every message of the record (the
-        headers' ``frame_id``, a ``target`` field in every JSON message); empty outside a set."""
         if precision not in PRECISIONS:
             raise ValueError(f"precision: must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         from rig_contract.codes import PURPOSE_CODES as codes
         self._codes = codes
         self.path = os.fspath(path)
         self.campaign_id = str(campaign_id)
-        self.target_name = str(target_name)
+        self.target_name, self._named = str(target_name), ({"target": str(target_name)} if target_name else {})
         self.channel_names = [str(c) for c in channel_names]
         self.parameters = dict(parameters)
         self.method = method if method is not None else str(self.parameters.get("method", ""))
@@ -140,8 +141,8 @@ class CampaignRecorder(Observer):
         self._worker.submit(lambda w: w.add_small(topic, ns, data))
 
     def _event(self, event: str, t_s: float, **fields: Any) -> None:
-        named = {"target": self.target_name} if self.target_name else {}
-        self._small("/campaign/events", t_s, string_msg({"event": event, "t_s": round(t_s, 9), **named, **fields}))
+        self._small("/campaign/events", t_s, string_msg({"event": event, "t_s": round(t_s, 9), **self._named,
+                                                         **fields}))
 
     def _checkpoint(self) -> None:
         self._worker.submit(lambda w: w.checkpoint())
@@ -155,8 +156,7 @@ class CampaignRecorder(Observer):
             "drive_channels": sig.drive_channels, "drive_units": sig.drive_units, "rig_name": sig.rig_name,
             "target_samples": int(sig.target.shape[0]), "method": self.method, "tolerance_pct": self.tolerance_pct,
             "precision": self.precision, "frame_rate_hz": self.frame_rate_hz, "frame_bucket": sig.bucket,
-            "full_error": sig.full_error, "parameters": self.parameters,
-            **({"target": self.target_name} if self.target_name else {})})
+            "full_error": sig.full_error, "parameters": self.parameters, **self._named})
         meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in info.items()}
         target = serialize(time_history_msg(
             sig.target.astype(PRECISIONS[self.precision]).astype(np.float64), sample_rate=self.timeline.fs, names=sig.channel_names, units=sig.units, kind="target",
@@ -210,8 +210,7 @@ class CampaignRecorder(Observer):
             with_target = window >= 0 and window not in self._target_windows
             if with_target:
                 self._target_windows.add(window)
-            event = {"event": "playout", "t_s": round(cur["t0"], 9),
-                     **({"target": self.target_name} if self.target_name else {}), "seq": seq, "purpose": purpose,
+            event = {"event": "playout", "t_s": round(cur["t0"], 9), **self._named, "seq": seq, "purpose": purpose,
                      "iteration": k, "drive_id": did, "samples": int(drive.shape[0]),
                      "seconds": float(playout.seconds), "t0_s": cur["t0"], "t_start_ns": self.timeline.t_start_ns}
             job = PlayoutJob(seq, purpose, self._codes[purpose], k, cur["t0"], drive, response, dtype,

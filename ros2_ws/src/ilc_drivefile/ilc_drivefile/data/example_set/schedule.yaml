@@ -8,12 +8,13 @@
 targets:
   - name: rough_road
     file: rough_road.rsp
-    # 3.2 % of Fz_vert's RMS lies above the 50 Hz control band: band-limit it to reach 1 %
+    # 3.5 % of Fz_vert's RMS lies above the 50 Hz control band: band-limited, it reaches 1 %
     target_band_filter: true
     damage_ratio_band: [0.8, 1.25]
   - name: pothole
     file: pothole.rsp
-    # the impacts put 2.8 % of Fz_vert's RMS above 50 Hz
+    # the impacts put 0.7 % of Fz_vert's RMS above 50 Hz: band-limited, the in-band error need not
+    # get below 0.7 %
     target_band_filter: true
     peak_ratio_band: [0.9, 1.1]
   - name: brake_corner
