@@ -154,6 +154,9 @@ def test_the_example_set_converges_on_one_identification_with_a_folder_and_a_sum
         assert (folder / "drive_final.drv").is_file() and "## Drive set" in (folder / "report.md").read_text()
     tols = [json.loads((run / t["folder"] / "summary.json").read_text())["tolerance_pct"] for t in s["targets"]]
     assert tols == [1.0, 1.0, 2.0]                                               # the schedule's own tolerance
+    layout = json.loads((run / "foxglove_layout.json").read_text())           # one layout opens every record
+    assert all(json.loads((run / t["folder"] / "foxglove_layout.json").read_text()) == layout
+               for t, tol in zip(s["targets"], tols) if tol == 1.0)
     assert "iterate: drive set: 3 of 3 targets converged" in example_set["out"]
 
 
@@ -269,6 +272,12 @@ def test_kill_9_in_the_second_target_then_resume_ends_with_the_uninterrupted_set
     assert b["converged"] and b["totals"]["identification"] == 1
     assert [t["playouts"] for t in b["targets"]] == [t["playouts"] for t in a["targets"]]
     assert json.loads((run / "01_rough_road" / "summary.json").read_text())["iterations"] == first["iterations"]
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(run / "02_pothole" / "campaign.mcap", "rb") as fh:             # the wire copies name the target too
+        ids = [m.id for _, _, _, m in make_reader(fh, decoder_factories=[DecoderFactory()])
+               .iter_decoded_messages(topics=["/rig/drive"])]
+    assert ids and all("-pothole-" in i for i in ids)
     for ta in a["targets"]:
         sa, sb = (json.loads((r / ta["folder"] / "summary.json").read_text()) for r in (whole, run))
         assert [i["k"] for i in sb["iterations"]] == [i["k"] for i in sa["iterations"]]
@@ -276,3 +285,29 @@ def test_kill_9_in_the_second_target_then_resume_ends_with_the_uninterrupted_set
             assert x["rms_error_pct"] == pytest.approx(y["rms_error_pct"], abs=1e-6)
         da, db = (read_time_history(r / ta["folder"] / "drive_final.csv").data for r in (whole, run))
         np.testing.assert_allclose(db, da, rtol=0, atol=1e-6 * np.abs(da).max())
+
+
+def test_a_bad_set_is_refused_in_one_line_before_anything_is_played(ros, tmp_path, example_set):
+    """A schedule that cannot be read, a target whose floor is above its tolerance (the example's
+    rough road without its band filter: every target is checked before the first playout), a target
+    and a resume naming a target's folder: exit 2, one line, nothing played; and, in the parameter
+    table, a target file besides the set and a drift high-pass above the band."""
+    from ilc_drivefile.core.driveset import example_schedule
+    here = example_schedule().parent
+    folder = example_set["run"] / "02_pothole"
+    cases = [({"drive_set": str(tmp_path / "none.yaml")}, "none.yaml: drive_set: cannot read the schedule"),
+             ({"drive_set": f"{here / 'brake_corner.rsp'},{here / 'rough_road.rsp'}",
+               "tolerance_pct": 2.0}, "rough_road.rsp: channel Fz_vert: 3.52 % of its RMS lies above"),
+             ({"resume": str(folder)}, f"is a target of the drive set in {folder.parent}: resume the set")]
+    for i, (params, text) in enumerate(cases):
+        rig = ModelRig(noise_pct=0.0)
+        code, out, err = _run_set(ros, tmp_path / f"runs{i}", rig, f"ilc_bad_set_{i}", **params)
+        assert code == 2 and rig.played == [], (params, out, err)
+        (line,) = err.splitlines()
+        assert line.startswith("iterate: error: ") and text in line, line
+        assert not (tmp_path / f"runs{i}").exists()
+    from ilc_drivefile.parameters import ParameterError, settings_from_values
+    with pytest.raises(ParameterError, match="parameter target_file: 'x.rsp' with drive_set 'example'"):
+        settings_from_values({"drive_set": "example", "target_file": "x.rsp"})
+    with pytest.raises(ParameterError, match="parameter target_highpass_hz: 0.5 Hz is above band_low_hz"):
+        settings_from_values({"target_highpass_hz": 0.5})
