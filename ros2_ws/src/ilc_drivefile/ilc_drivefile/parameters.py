@@ -103,7 +103,7 @@ def _ratio_band(v: list) -> Optional[str]:
     return None
 
 
-#: the parameter table; the README's table of ``iterate`` parameters states the same
+#: the parameter table; docs/parameters.md is made from it (scripts/make_parameter_reference)
 PARAMETERS: tuple[Param, ...] = (
     Param("target_file", "", "target time history (.rsp/.tim/.drv RPC III or .csv); empty = the embedded default "
           "for the rig's response channels (12 channels for rig full_vehicle)"),
@@ -136,7 +136,9 @@ PARAMETERS: tuple[Param, ...] = (
     Param("response_timeout_s", 60.0, "how long to wait for a response beyond the drive's own duration, s",
           _range(0.0, 86400.0, lo_open=True)),
     Param("save_iteration_drives", False, "also write every iteration's drive into the run directory"),
-    Param("rig_namespace", "", "namespace of the rig to use (e.g. /rig_a); empty = the only rig on the graph"),
+    Param("rig_namespace", "", "namespace of the rig to use (e.g. /rig_a); empty = the only rig on the graph "
+          "(watched for a second one until 5 s after iterate joined the graph, and at least 0.5 s after the "
+          "first appears)"),
     Param("rig_name", "", "name of the rig to use when several share a namespace; empty = the only one"),
     Param("resume", "", "continue the campaign of this run directory (or 'latest') where it stopped"),
     Param("continue_on_rig", False, "resume on a rig other than the campaign's (another name, model or kernel): "
