@@ -29,7 +29,6 @@ nav:
       - The method: method.md
       - Numerical choices: numerics.md
       - Benchmarks: benchmarks.md
-      - Convergence notes: convergence.md
   - Rigs:
       - The emulated rigs: rigs.md
       - The rig models: rig_model.md

@@ -7,7 +7,7 @@ here changes the simulation kernel. ``ZOO[name](seed=..., noise_pct=...)`` build
 (``noise_pct`` negative or None = the preset's own transducer noise), ``zoo_target(name, default)``
 returns the preset's target (samples x 3, N) and ``ZOO_DOC[name]`` says what makes the rig
 hard and what the target is. The measured figures (FRF level dependence, the classical gain
-sweep) are in the README table made by ``scripts/benchmark_convergence --zoo``.
+sweep) are in docs/benchmarks.md ("The rig zoo"), made by ``scripts/benchmark_convergence --zoo``.
 
 ==================  ==========================================================================
 preset              what makes it hard

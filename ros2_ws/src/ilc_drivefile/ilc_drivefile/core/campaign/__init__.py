@@ -4,21 +4,25 @@ The data flow of one campaign, module by module:
 
 * :mod:`.checks` — the one-line :class:`CampaignError` and the value checks every option uses;
 * :mod:`.config` — :class:`CampaignConfig` (the defaults are ``iterate``'s: QNILC ``complex-band``);
+* :mod:`.scales` — the campaign's own scales: every length and frequency from the band and the rig's rate;
 * :mod:`.qnilcoptions` — :class:`QnilcOptions`, a QNILC method as its parts' options, checked together;
 * :mod:`.presets` — the named methods :data:`QNILC_PRESETS` (``variant:=``);
 * :mod:`.context` — the fixed frame: target with lead-in/out, drive taper, channel weights;
+* :mod:`.rigcheck` — the target against the rig, before anything is played;
 * :mod:`.identify` — white-pink noise, H1 estimate, the record impedance (public: ``identify``);
 * :mod:`.strategy` — the update-strategy interface and the classical update (eq 3);
 * :mod:`.qnilc` — the QNILC update (eqs 19, 22-26): one step as a pipeline of parts;
 * :mod:`.pair` — what the parts of one step share: the played pair and its spectra;
 * :mod:`.stepmemory` — what the step carries between playouts;
 * :mod:`.shapers` — the error shapers (contact windows, window, channel and band channel gains,
-  the first step's shape correction, the nonlinearity gate);
+  the first step's shape correction, the nonlinearity gate, drift);
 * :mod:`.gainrules` — the step gain rule (one real gain, or a complex gain per band);
 * :mod:`.safeguard` — rejecting a step that increased the error, replay and backtracking;
 * :mod:`.limits` — keeping every drive inside the rig's limits;
+* :mod:`.driveends` — every drive played starts and ends at exactly zero;
 * :mod:`.signoff` — the sign-off criteria (per-channel tolerance, damage and peak ratio bands);
-* :mod:`.state` — the one explicit campaign state and its checkpoint file;
+* :mod:`.state` — the one explicit campaign state; :mod:`.checkpoint` — its file;
+  :mod:`.validate` — a loaded checkpoint checked against itself, its parameters, the target and the rig;
 * :mod:`.playouts` — playing a drive on a rig and checking the response;
 * :mod:`.results` — playouts, iteration records, the result and the observer hooks;
 * :mod:`.runner` — :func:`run_campaign`, the loop.

@@ -25,7 +25,7 @@ METHODS = ("classical", "qnilc")
 
 @dataclass(frozen=True)
 class CampaignConfig:
-    """Parameters of a drive-file campaign; the defaults are ``iterate``'s (README table).
+    """Parameters of a drive-file campaign; the defaults are ``iterate``'s (docs/parameters.md).
 
     Parameters
     ----------

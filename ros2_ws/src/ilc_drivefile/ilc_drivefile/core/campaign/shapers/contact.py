@@ -5,7 +5,7 @@ of a second at a few road events) makes the rig locally much stiffer than the id
 small-amplitude model: in those windows the drive change Z e asks for is several times what
 the force error needs, the step overshoots there, and since the overshoot is a few impacts
 the band gains cannot correct it without slowing every other part of the record
-(docs/convergence.md, "Where the default is behind"). From each accepted pair this shaper finds
+(the stiff rebound stops of `benchmark_convergence --variants`; CHANGELOG.md, 2026-12-14). From each accepted pair this shaper finds
 such windows per response channel — the response change in a window is ``threshold`` times
 (or more) what the step was predicted to change there, relative to the channel as a whole —
 and returns the factor by which the next step's error is scaled there before Z (the drive
