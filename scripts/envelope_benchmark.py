@@ -52,22 +52,24 @@ def run_case(case, iterations: int, seed: int) -> dict[str, Any]:
                      "final_pct": [round(float(v), 3) for v in res.iterations[-1].rms_error_pct] if res.iterations else None,
                      "errors": [round(float(it.max_rms_error_pct), 3) for it in res.iterations],
                      "failure": None if res.failure is None else res.failure.message, "stop": res.stop_reason,
-                     "worst_excess": rig.worst_excess}
+                     "worst_excess": rig.worst_excess, "last_playout": rig.playouts - 1}
     classical = [(m["playouts_to_tol"], float(n.split()[1])) for n, m in out.items()
                  if n.startswith("classical") and m["playouts_to_tol"] is not None]
     best = min(classical) if classical else None
     row: dict[str, Any] = {"case": case.describe(), "methods": out, "best_classical_gain": best and best[1],
                            "best_classical_playouts": best and best[0]}
     if case.binding:
-        row["clipped_by_hand_pct"] = clipped_by_hand(case, target, base, est, seed)
+        row["clipped_by_hand_pct"] = clipped_by_hand(case, target, base, est, seed, out["default"]["last_playout"])
     return row
 
 
-def clipped_by_hand(case, target: np.ndarray, base: CampaignConfig, est, seed: int) -> list[float]:
+def clipped_by_hand(case, target: np.ndarray, base: CampaignConfig, est, seed: int, playout: int) -> list[float]:
     """Per channel eq 39 of the unconstrained converged drive (the default on the rig without
-    limits), clipped to the limits and played on the rig with them."""
+    limits), clipped to the limits and played on the rig with them as it is at ``playout`` (where
+    the default's last drive was played: a drifting rig has drifted as far)."""
     free = run_campaign(_fresh(case, seed + 1, limits=False), target, base, estimate=est)
     rig = _fresh(case, seed + 1)
+    rig.playouts = playout
     lim = rig.drive_limits * (1.0 - 1e-6)
     response = rig.play(np.clip(free.final_drive, -lim, lim))
     return [round(float(v), 3) for v in make_context(target, base, case.sample_rate).rms_error_pct(response)]
@@ -80,8 +82,9 @@ def verdict(row: dict[str, Any]) -> str:
         return "FAILED"
     best = row["best_classical_playouts"]
     if "clipped_by_hand_pct" in row and best is None:
-        ok = all(a <= b + 1e-3 for a, b in zip(mine["final_pct"], row["clipped_by_hand_pct"]))
-        return "limits: no worse than clipped" if ok else "limits: WORSE than clipped"
+        worse = [c for c, (a, b) in enumerate(zip(mine["final_pct"], row["clipped_by_hand_pct"])) if a > b + 1e-3]
+        return ("limits: no worse than clipped" if not worse
+                else f"limits: WORSE than clipped in {len(worse)} of {len(mine['final_pct'])} channels")
     p = mine["playouts_to_tol"]
     if p is None:
         return "not reached" if best is None else "WORSE (not reached)"

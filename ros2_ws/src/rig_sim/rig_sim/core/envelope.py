@@ -174,7 +174,8 @@ class _Plant:
 
 def _road_drive(case: EnvelopeCase) -> np.ndarray:
     """A band-limited, road-like drive in model units: pink from the band's lower edge to 0.7 of
-    its upper one, with a few transient events, tapered at both ends (unit RMS per channel)."""
+    its upper one (unit RMS), with a pothole every 5 s (a burst of up to about 3 RMS on every
+    channel), tapered at both ends (then unit RMS per channel)."""
     fs = case.sample_rate
     n = int(round(case.seconds * fs))
     rng = np.random.default_rng(case.structure_seed + 1)
@@ -183,6 +184,7 @@ def _road_drive(case: EnvelopeCase) -> np.ndarray:
     lo, hi = case.band
     shape = np.where((f >= lo) & (f <= 0.7 * hi), 1.0 / np.sqrt(np.maximum(f, lo) / lo), 0.0)
     u = np.fft.irfft(spec * shape[:, None], n=n, axis=0)
+    u /= np.maximum(u.std(axis=0), 1e-300)               # unit RMS before the events: they are a few samples
     events = rng.integers(0, n, size=max(1, int(case.seconds / 5.0)))
     width = max(4, int(fs / (0.3 * hi)))
     t = np.arange(n)

@@ -55,7 +55,11 @@ class QnilcStrategy:
         if step.pending:                                   # a step under way (also after a resume)
             return self._pending_request(state, step)
         assert state.response is not None
-        step.err_old, step.attempts, step.halvings = ctx.total_error(state.response), 0, 0
+        expected = state.response
+        for shaper in self.shapers:                        # what the last drive would answer next
+            expected = shaper.anticipate(expected, state)
+        step.err_old, step.attempts, step.halvings = ctx.total_error(expected), 0, 0
+        del expected
         if step.plan_direction is not None:               # the first step, planned from the initial playout
             step.direction, step.gains, step.equiv = step.plan_direction, step.plan_gains, step.plan_equiv
             step.plan_direction = step.plan_gains = step.plan_equiv = None

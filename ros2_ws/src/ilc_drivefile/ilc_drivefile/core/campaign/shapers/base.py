@@ -6,6 +6,8 @@ A shaper acts at up to three points of the step (:mod:`..qnilc`):
   add to that step's direction);
 * :meth:`Shaper.correct` — on every played pair, before its gains are measured (it may change
   the pair's response change, e.g. take a drift out of it);
+* :meth:`Shaper.anticipate` — what the last accepted drive would answer at the next playout, the
+  error a step must beat to be accepted (a drifting rig's answer moves between playouts);
 * :meth:`Shaper.shape` — on every later step, on the error the direction d = Z e is made from
   (scaled per window and channel in place, or given a scale per band and channel);
 * :meth:`Shaper.learn` — after every accepted step, from the played pair: what it does on
@@ -21,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, ClassVar, Optional
+
+import numpy as np
 
 from ..context import CampaignContext
 from ..gainrules import GlobalGain
@@ -61,6 +65,10 @@ class Shaper:
 
     def correct(self, pair: Pair, ctx: CampaignContext, state: CampaignState) -> None:
         """A played pair, before its gains are measured (``state`` still at its start)."""
+
+    def anticipate(self, response: np.ndarray, state: CampaignState) -> np.ndarray:
+        """What the last accepted drive would answer at the next playout (the safeguard's reference)."""
+        return response
 
     def shape(self, error: ShapedError, ctx: CampaignContext, state: CampaignState) -> bool:
         """Scale the next step's error; True if this shaper changed it."""

@@ -21,7 +21,8 @@ answer early in a campaign is not). Then (1) before a pair's
 gains are measured its response change is cleared of the drift, dy - d y_k, so the gain rule and
 the later shapers see the step's own answer, and (2) the next step's error anticipates the next
 playout's drift: it corrects r / (1 + d) - y_k = e_k - (d / (1 + d)) r (eq 3 for a rig that will be
-(1 + d) times stiffer). Axis convention: records are samples x channels.
+(1 + d) times stiffer), and (3) a step is accepted when it beats what the last drive would answer
+at the next playout, (1 + d) y_k. Axis convention: records are samples x channels.
 """
 from __future__ import annotations
 
@@ -128,6 +129,10 @@ class Drift(Shaper):
         if rate == 0.0 or state.response is None:
             return
         pair.change = pair.change - rate * state.response              # the step's own answer
+
+    def anticipate(self, response: np.ndarray, state: CampaignState) -> np.ndarray:
+        rate = self.memory(state).rate
+        return response if rate == 0.0 else (1.0 + rate) * response
 
     def shape(self, error: ShapedError, ctx: CampaignContext, state: CampaignState) -> bool:
         rate = self.memory(state).rate
