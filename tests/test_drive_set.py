@@ -311,3 +311,40 @@ def test_a_bad_set_is_refused_in_one_line_before_anything_is_played(ros, tmp_pat
         settings_from_values({"drive_set": "example", "target_file": "x.rsp"})
     with pytest.raises(ParameterError, match="parameter target_highpass_hz: 0.5 Hz is above band_low_hz"):
         settings_from_values({"target_highpass_hz": 0.5})
+
+
+def test_a_stop_in_the_second_target_exits_130_naming_the_set_to_resume(ros, tmp_path):
+    """SIGINT's stop request during the second target: its playout is not started, the target's and
+    the set's summaries say so, the error line names the set for resume:=, and the set resumes."""
+    import signal
+    from ilc_drivefile.core.campaign import Observer
+    from ilc_drivefile.iterate import run_iterate
+    from ilc_drivefile.node import IlcNode
+    from ilc_drivefile.stop import StopRequest
+
+    stop = StopRequest()
+
+    class StopAtSecondTarget(Observer):
+        def __init__(self):
+            self.initials = 0
+
+        def iteration_done(self, record, converged):
+            self.initials += record.iteration == 0
+            if self.initials == 2 and record.iteration == 1:
+                stop.request("stopped by SIGINT", signal.SIGINT)
+
+    ilc = ros.add(IlcNode(context=ros.context, node_name="ilc_set_stop", stop=stop, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path / "runs")), Parameter("drive_set", value="example")]))
+    ilc.rig = ModelRig(noise_pct=0.0)
+    out, err = io.StringIO(), io.StringIO()
+    assert run_iterate(ilc, out, (StopAtSecondTarget(),), err=err, stop=stop) == 130, out.getvalue() + err.getvalue()
+    run = (tmp_path / "runs" / "latest").resolve()
+    (line,) = err.getvalue().splitlines()
+    assert "campaign stopped: stopped by SIGINT" in line and line.endswith(f"resume:={run}")
+    s = json.loads((run / "summary.json").read_text())
+    assert [t["status"] for t in s["targets"]] == ["converged", "stopped", "not run"]
+    assert "target 2 (pothole) ended the set (exit status 130)" in s["stop_reason"]
+    code, out2, err2 = _run_set(ros, tmp_path / "runs", ModelRig(noise_pct=0.0), "ilc_set_stop_resumed",
+                                resume="latest")
+    assert code == 0, out2 + err2
+    assert json.loads((run / "summary.json").read_text())["totals"]["converged"] == 3

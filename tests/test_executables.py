@@ -145,7 +145,7 @@ def test_bad_parameter_gives_one_line_error(tmp_path: Path):
 
 
 def test_target_with_wrong_sample_rate_or_channels_is_refused(tmp_path: Path):
-    """The target is checked against the rig's channels and sample rate before any playout."""
+    """The target is checked against the rig's channels and (not resampled) sample rate before any playout."""
     import numpy as np
     from ilc_drivefile.core.files import write_time_history
     from ilc_drivefile.core.records import TimeHistory
@@ -156,10 +156,11 @@ def test_target_with_wrong_sample_rate_or_channels_is_refused(tmp_path: Path):
         data = np.zeros((1024, 3))
         slow = tmp_path / "slow.csv"
         write_time_history(slow, TimeHistory(data, 200.0, ("Fx_long", "Fy_lat", "Fz_vert"), ("N",) * 3))
-        out = _run_iterate(["-p", f"target_file:={slow}", "-p", f"output_dir:={tmp_path / 'runs'}"], domain, 60)
+        out = _run_iterate(["-p", f"target_file:={slow}", "-p", f"output_dir:={tmp_path / 'runs'}",
+                            "-p", "target_resample:=false"], domain, 60)      # (by default it is resampled)
         assert out.returncode == 2
         line = _one_line_error(out)
-        assert "slow.csv" in line and "sample_rate" in line
+        assert "slow.csv" in line and "sample_rate" in line and "target_resample:=true" in line
         two = tmp_path / "two.csv"
         write_time_history(two, TimeHistory(data[:, :2], 256.0, ("Fx_long", "Fy_lat"), ("N",) * 2))
         out = _run_iterate(["-p", f"target_file:={two}", "-p", f"output_dir:={tmp_path / 'runs'}"], domain, 60)

@@ -20,7 +20,7 @@ from test_long_campaigns import Iterate
 
 #: a short campaign: 4 s target (6 s played), classical ILC that never reaches its tolerance
 CAMPAIGN = ("identification_s:=8.0", "nfft:=256", "method:=classical", "tolerance_pct:=0.0001",
-            "max_iterations:=4", "rig_timeout_s:=20.0")
+            "max_iterations:=4", "rig_timeout_s:=20.0", "target_band_filter:=true")   # below the CSV's floor
 
 
 def run_iterate(domain: int, *params: str, timeout: float = 180) -> subprocess.CompletedProcess:

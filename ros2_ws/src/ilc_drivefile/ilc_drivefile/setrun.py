@@ -208,6 +208,12 @@ def _run_targets(node: Any, set_run: RunDirectory, plan: SetPlan, out: TextIO, e
             s = pt.summary or {}
             _say(node, out, f"{head}: kept ({s.get('stop_reason')}; {(s.get('playouts') or {}).get('total')} playouts)")
             continue
+        reason = stop() if stop is not None else None
+        if reason:                      # stopped between two targets: nothing of the next one is made
+            _error(err, f"drive set stopped before target {pt.index} ({pt.target.name}): {reason}; resume:="
+                        f"{set_run.path}", node.get_logger())
+            _finish(set_run, plan, f"stopped before target {pt.index} ({pt.target.name}): {reason}", err, node)
+            return stop.exit_code() if hasattr(stop, "exit_code") else 130
         _say(node, out, f"{head} ({pt.target.file})" + (", resumed" if pt.status == "resume" else ""))
         identifies = plan.estimate is None and pt.status == "new"
         try:
