@@ -348,3 +348,17 @@ def test_a_stop_in_the_second_target_exits_130_naming_the_set_to_resume(ros, tmp
                                 resume="latest")
     assert code == 0, out2 + err2
     assert json.loads((run / "summary.json").read_text())["totals"]["converged"] == 3
+
+
+def test_a_set_on_a_reused_identification_plays_none(ros, tmp_path, example_set):
+    """frf_from:= serves the whole set: no target identifies, the set's summary counts none."""
+    from ilc_drivefile.core.driveset import example_schedule
+    rig = ModelRig(noise_pct=0.0)
+    files = ",".join(str(example_schedule().parent / f) for f in ("brake_corner.rsp", "pothole.rsp"))
+    code, out, err = _run_set(ros, tmp_path / "runs", rig, "ilc_set_frf_from", drive_set=files, tolerance_pct=2.0,
+                              target_band_filter=True, frf_from=str(example_set["run"] / "frf.npz"))
+    assert code == 0, out + err
+    assert "identification" not in rig.played and rig.played.count("initial") == 2
+    s = json.loads((tmp_path / "runs" / "latest" / "summary.json").read_text())
+    assert s["totals"]["identification"] == 0 and s["totals"]["converged"] == 2
+    assert not (tmp_path / "runs" / "latest" / "frf.npz").exists()
