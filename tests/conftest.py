@@ -57,17 +57,17 @@ class Checkpoints:
         self.paths.append(path)
 
 
-def playouts_to_tolerance(make_rig, configs, tol: float = 1.0) -> list:
-    """Playouts to ``tol`` % in every channel (None: not reached) of each config on the rig
-    ``make_rig(seed)`` builds with its default target: one identification (seed 0) shared, the
-    rig noise seed 1."""
+def playouts_to_tolerance(make_rig, target, configs, tol: float = 1.0, seed: int = 0) -> list:
+    """Playouts to ``tol`` % in every channel (None: not reached) of each config, as
+    ``scripts/benchmark_convergence`` counts them: one identification on ``make_rig(seed)`` (with
+    ``configs[0]``) shared by every config, each campaign on a fresh ``make_rig(seed + 1)``. A
+    campaign whose rig fails is an error of the test, not a count."""
     from ilc_drivefile.core.campaign import identify, run_campaign
-    from ilc_drivefile.core.targets import default_target_for
-    target = default_target_for(make_rig(0).response_channels).data
-    est = identify(make_rig(0), configs[0])
+    est = identify(make_rig(seed), configs[0])
     out = []
     for cfg in configs:
-        res = run_campaign(make_rig(1), target, cfg, estimate=est)
+        res = run_campaign(make_rig(seed + 1), target, cfg, estimate=est)
+        assert res.failure is None, res.failure
         out.append(next((r.playouts_total for r in res.iterations if r.max_rms_error_pct < tol), None))
     return out
 

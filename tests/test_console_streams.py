@@ -52,7 +52,7 @@ def test_a_closed_console_does_not_fail_a_converged_campaign(tmp_path, closed):
     from conftest import next_domain_id
     from ilc_drivefile.iterate import ExitCode, run_iterate
     from ilc_drivefile.node import IlcNode
-    from test_ros_inprocess import InProcessRig
+    from helpers.inprocess import ModelRig
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=next_domain_id())
@@ -62,7 +62,7 @@ def test_a_closed_console_does_not_fail_a_converged_campaign(tmp_path, closed):
     try:
         node = IlcNode(context=context, parameter_overrides=[
             Parameter("output_dir", value=str(tmp_path)), Parameter("identification_s", value=32.0)])
-        node.rig = InProcessRig(nan_at=-1)
+        node.rig = ModelRig("linear", name="inprocess")
         code = run_iterate(node, out, err=err)
     finally:
         if node is not None:

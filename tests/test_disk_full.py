@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from rclpy.parameter import Parameter
 
-from test_ros_inprocess import InProcessRig
+from helpers.inprocess import ModelRig
 
 
 def _iterate(ros, out_dir: Path) -> tuple[int, str, str]:
@@ -24,7 +24,7 @@ def _iterate(ros, out_dir: Path) -> tuple[int, str, str]:
         Parameter("nfft", value=256), Parameter("method", value="classical"), Parameter("max_iterations", value=2),
         Parameter("tolerance_pct", value=1e-4), Parameter("save_iteration_drives", value=True),
         Parameter("target_band_filter", value=True)]))   # below the default target's out-of-band floor
-    ilc.rig = InProcessRig(nan_at=-1)
+    ilc.rig = ModelRig("linear", name="inprocess")
     out, err = io.StringIO(), io.StringIO()
     code = run_iterate(ilc, out, err=err)
     return code, out.getvalue(), err.getvalue()

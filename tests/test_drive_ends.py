@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from helpers.inprocess import ModelRig
 from ilc_drivefile.core.campaign import QNILC_PRESETS, CampaignConfig, Observer, identify, run_campaign
 from ilc_drivefile.core.campaign.context import make_context
 from ilc_drivefile.core.campaign.driveends import ends_are_zero, zero_ends
@@ -130,7 +131,7 @@ def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp
             Parameter("max_iterations", value=2), Parameter("tolerance_pct", value=0.01),
             Parameter("target_band_filter", value=True),   # 0.01 % is below the target's floor
             *_method_parameters(method)])
-        node.rig = CornerRig()
+        node.rig = ModelRig("suspension", name="corner", seed=2)
         out, err = io.StringIO(), io.StringIO()
         code = run_iterate(node, out, err=err)
         assert code in (ExitCode.CONVERGED, ExitCode.NOT_CONVERGED), err.getvalue()
@@ -145,29 +146,3 @@ def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp
         data = read_time_history(path).data
         assert np.all(data[0] == 0.0) and np.all(data[-1] == 0.0), (path.name, data[0], data[-1])
         assert np.max(np.abs(data)) > 100.0
-
-
-class CornerRig:
-    """The node's rig client replaced by the suspension corner model in this process."""
-
-    def __init__(self) -> None:
-        from ilc_drivefile.ros_rig import RigInfo
-        from rig_sim.core.registry import make_rig
-        m = make_rig("suspension", seed=2)
-        self.model = m
-        self.info = RigInfo(name="corner", sample_rate=m.sample_rate, drive_channels=m.drive_channels,
-                            drive_units=m.drive_units, response_channels=m.response_channels,
-                            response_units=m.response_units, drive_limits=m.drive_limits,
-                            response_limits=m.response_limits)
-        self.sample_rate, self.drive_channels, self.drive_limits = m.sample_rate, m.drive_channels, m.drive_limits
-        self.response_channels, self.response_limits = m.response_channels, m.response_limits
-        self.name, self.last_drive_id, self.on_result, self.status = "corner", "", None, None
-
-    def wait_for_rig(self, timeout_s):
-        return self.info
-
-    def topic(self, relative):
-        return f"/corner/{relative}"
-
-    def play(self, drive, purpose="", iteration=-1):
-        return self.model.play(drive)

@@ -14,7 +14,7 @@ from rclpy.parameter import Parameter
 
 from ilc_drivefile.core.driveset import SET_FILE, read_schedule, set_summary, target_row
 from ilc_drivefile.core.records import InputError
-from test_target_preparation import ModelRig
+from helpers.inprocess import ModelRig
 
 
 # -- the schedule --------------------------------------------------------------------------------
@@ -237,7 +237,7 @@ def test_kill_9_in_the_second_target_then_resume_ends_with_the_uninterrupted_set
     import time
     from conftest import Rig, next_domain_id
     from ilc_drivefile.core.files import read_time_history
-    from test_long_campaigns import Iterate
+    from helpers.processes import Iterate
     domain = next_domain_id()
     rig = Rig(domain, "noise_pct:=0.0", "real_time_factor:=32.0", ns="/lab")
     params = ("drive_set:=example", "rig_namespace:=/lab", f"output_dir:={tmp_path / 'runs'}", "rig_timeout_s:=20.0")

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from conftest import playouts_to_tolerance
 from ilc_drivefile.core.campaign import CampaignConfig, identify, run_campaign
 from ilc_drivefile.core.campaign.context import make_context
 from ilc_drivefile.core.campaign.gainrules import BandGains
@@ -30,17 +31,12 @@ def _case(**kw) -> EnvelopeCase:
 
 def _playouts(case: EnvelopeCase, configs: list, iterations: int = 6) -> list:
     """Playouts to 1 % (None: not reached) of each config: one identification (the rig's playout 0)."""
-    target = case.target()
-    configs = [replace(c, band=case.band, max_iterations=iterations) for c in configs]
-    est = identify(case.make(0), configs[0])
-    out = []
-    for cfg in configs:
-        rig = case.make(1)
-        rig.playouts = 1
-        res = run_campaign(rig, target, cfg, estimate=est)
-        assert res.failure is None, res.failure
-        out.append(next((r.playouts_total for r in res.iterations if r.max_rms_error_pct < 1.0), None))
-    return out
+    def make(seed: int):
+        rig = case.make(seed)
+        rig.playouts = seed              # the campaigns' rig has played the identification already
+        return rig
+    return playouts_to_tolerance(make, case.target(), [replace(c, band=case.band, max_iterations=iterations)
+                                                       for c in configs])
 
 
 def test_the_scales_at_the_default_band_and_rate_are_the_measured_ones():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-from test_rig_ros import RigClient, sine_drive, wait_for
+from helpers.rigclient import RigClient, sine_drive, wait_for
 
 
 def test_trip_is_reported_drives_are_rejected_until_reset(ros):

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
-import threading
 import time
 from pathlib import Path
 
@@ -13,37 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import Rig, env as _env, executable, next_domain_id
-from test_rig_interface import iterate
-
-
-class Iterate:
-    """iterate in its own process, its output lines collected as they come."""
-
-    def __init__(self, domain: int, *params: str, debug: bool = False) -> None:
-        cmd = [executable("ilc_drivefile", "iterate"), "--ros-args", *[a for p in params for a in ("-p", p)]]
-        if debug:                                # the rig client's "drive ... sent" lines
-            cmd += ["--log-level", "ilc_drivefile:=debug"]
-        self.proc = subprocess.Popen(cmd, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.out: list[str] = []
-        self.err: list[str] = []
-        self._threads = [threading.Thread(target=lambda: self.out.extend(self.proc.stdout), daemon=True),
-                         threading.Thread(target=lambda: self.err.extend(self.proc.stderr), daemon=True)]
-        for t in self._threads:
-            t.start()
-
-    def wait_for(self, text: str, timeout: float = 120) -> None:
-        deadline = time.monotonic() + timeout
-        while not any(text in ln for ln in self.out) and time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        assert any(text in ln for ln in self.out), "".join(self.out + self.err)
-
-    def finish(self, timeout: float = 120) -> int:
-        code = self.proc.wait(timeout=timeout)
-        for t in self._threads:
-            t.join(timeout=5)
-        return code
+from helpers.processes import Iterate, iterate
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])

@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from conftest import playouts_to_tolerance
 from ilc_drivefile.core.campaign import (DEFAULT_PRESET, QNILC_PRESETS, CampaignConfig, identify, load_state,
                                          run_campaign)
 from ilc_drivefile.core.targets import default_target_for
@@ -33,16 +34,10 @@ def _suspension(**params):
 
 
 def _playouts(rig, seed: int, configs: list, iterations: int = 10) -> list:
-    """Playouts to 1 % in every channel (None: not reached) of each config: one identification
-    (seed ``seed``) shared, the rig noise seed ``seed + 1``, as benchmark_convergence runs them."""
+    """Playouts to 1 % in every channel (None: not reached) of each config at ``seed``."""
     make, target = rig
-    configs = [replace(c, seed=seed, max_iterations=iterations) for c in configs]
-    est = identify(make(seed), configs[0])
-    out = []
-    for cfg in configs:
-        res = run_campaign(make(seed + 1), target, cfg, estimate=est)
-        out.append(next((r.playouts_total for r in res.iterations if r.max_rms_error_pct < 1.0), None))
-    return out
+    return playouts_to_tolerance(make, target, [replace(c, seed=seed, max_iterations=iterations) for c in configs],
+                                 seed=seed)
 
 
 def _without(part: str) -> CampaignConfig:

@@ -76,7 +76,7 @@ def test_logs_its_kernel_and_stops_cleanly_on_a_signal(sig):
 
 def test_a_signal_aborts_the_playout_in_flight_and_answers_it(ros):
     from rig_msgs.msg import PlayoutResult, RigStatus
-    from test_rig_ros import RigClient, sine_drive, wait_for
+    from helpers.rigclient import RigClient, sine_drive, wait_for
     rig = Running("rig:=linear", "real_time_factor:=1.0", "block_size:=32", domain=ros.domain_id)
     try:
         rig.wait_for_line("ready")

@@ -9,25 +9,11 @@ import subprocess
 import threading
 import time
 import uuid
-from pathlib import Path
 
 import pytest
 
 from conftest import Rig, env as _env, executable, next_domain_id
-
-
-def iterate(domain: int, tmp: Path, *params: str, netns: str = "", timeout: float = 240) -> subprocess.CompletedProcess:
-    cmd = [executable("ilc_drivefile", "iterate"), "--ros-args",
-           *[a for p in ("identification_s:=32.0", f"output_dir:={tmp}", "rig_timeout_s:=15.0", *params)
-             for a in ("-p", p)]]
-    if netns:
-        cmd = ["ip", "netns", "exec", netns, *cmd]
-    return subprocess.run(cmd, env=_env(domain), capture_output=True, text=True, timeout=timeout)
-
-
-def error_lines(out: subprocess.CompletedProcess) -> list[str]:
-    assert "Traceback" not in out.stdout + out.stderr, out.stdout + out.stderr
-    return [ln for ln in out.stderr.splitlines() if ln.startswith("iterate: error:")]
+from helpers.processes import error_lines, iterate
 
 
 def test_two_rigs_and_no_choice_exit_3_naming_both_and_a_choice_plays_only_that_one(tmp_path):

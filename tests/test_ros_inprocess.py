@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
+from helpers.inprocess import ModelRig
+
 
 def test_classical_gain_half_lowers_every_channel_monotonically(ros):
     """The default rig and the embedded target, over ROS topics, on one executor."""
@@ -122,38 +124,6 @@ def test_run_iterate_publishes_target_and_reports_and_writes_the_run(ros, tmp_pa
     assert final.channel_names == ("drive_Fx", "drive_Fy", "drive_Z") and final.units == ("N", "N", "mm")
 
 
-class InProcessRig:
-    """Stands in for the node's ROS rig client: a linear model whose ``nan_at``-th playout
-    returns NaN (a transducer gone bad), so iterate's handling of it is seen without DDS."""
-
-    def __init__(self, nan_at: int) -> None:
-        from ilc_drivefile.ros_rig import RigInfo
-        from rig_sim.core.published import benign_linear_rig
-        self.model = benign_linear_rig()
-        m = self.model
-        self.info = RigInfo(name="inprocess", sample_rate=m.sample_rate, drive_channels=m.drive_channels,
-                            drive_units=m.drive_units, response_channels=m.response_channels,
-                            response_units=m.response_units, drive_limits=m.drive_limits,
-                            response_limits=m.response_limits)
-        self.sample_rate, self.drive_channels, self.drive_limits = m.sample_rate, m.drive_channels, m.drive_limits
-        self.name, self.last_drive_id, self.on_result = "inprocess", "", None
-        self.calls, self.nan_at = 0, nan_at
-        self.status = None
-
-    def wait_for_rig(self, timeout_s):
-        return self.info
-
-    def topic(self, relative):
-        return f"/inprocess/{relative}"
-
-    def play(self, drive, purpose="", iteration=-1):
-        self.calls += 1
-        y = self.model.play(drive)
-        if self.calls == self.nan_at:
-            y[len(y) // 2, 2] = np.nan
-        return y
-
-
 def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, tmp_path):
     import io
     import json
@@ -165,7 +135,7 @@ def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, 
         Parameter("output_dir", value=str(tmp_path)), Parameter("identification_s", value=32.0),
         Parameter("method", value="classical"), Parameter("tolerance_pct", value=1e-4),
         Parameter("target_band_filter", value=True)]))
-    ilc.rig = InProcessRig(nan_at=4)          # identification, k=0, k=1, then NaN at k=2
+    ilc.rig = ModelRig("linear", name="inprocess", nan_at=4)          # identification, k=0, k=1, then NaN at k=2
     out, err = io.StringIO(), io.StringIO()
     assert run_iterate(ilc, out, err=err) == ExitCode.RIG
     lines = err.getvalue().splitlines()
@@ -195,7 +165,7 @@ def test_what_only_the_rig_makes_impossible_is_refused_before_a_run_exists(ros, 
 
     ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_{word}_{len(params)}", parameter_overrides=[
         Parameter("output_dir", value=str(tmp_path / "runs")), *[Parameter(k, value=v) for k, v in params]]))
-    ilc.rig = InProcessRig(nan_at=-1)
+    ilc.rig = ModelRig("linear", name="inprocess")
     if not params:
         ilc.rig.status = RigStatus(rig_name="inprocess", state=RigStatus.STATE_TRIPPED, channel="Fz_vert",
                                    reason="response limit 25000 N exceeded")
@@ -223,7 +193,7 @@ def test_a_csv_target_without_time_column_needs_sample_rate(ros, tmp_path):
         ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_csv_{k}", parameter_overrides=[
             Parameter("target_file", value=str(csv)), Parameter("output_dir", value=str(tmp_path / f"runs{k}")),
             Parameter("identification_s", value=32.0), Parameter("nfft", value=256), *params]))
-        ilc.rig = InProcessRig(nan_at=-1)
+        ilc.rig = ModelRig("linear", name="inprocess")
         out, err = io.StringIO(), io.StringIO()
         assert run_iterate(ilc, out, err=err) == code, err.getvalue()
         if code == 2:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import Rig, env as _env, executable, next_domain_id, road_like_target
-from test_long_campaigns import Iterate
+from helpers.processes import Iterate
 
 #: a short campaign: 4 s target (6 s played), classical ILC that never reaches its tolerance
 CAMPAIGN = ("identification_s:=8.0", "nfft:=256", "method:=classical", "tolerance_pct:=0.0001",

@@ -20,7 +20,7 @@ def outdir(tmp_path_factory):
     from conftest import next_domain_id
     from ilc_drivefile.iterate import run_iterate
     from ilc_drivefile.node import IlcNode
-    from test_ros_inprocess import InProcessRig
+    from helpers.inprocess import ModelRig
 
     root = tmp_path_factory.mktemp("signoff")
     codes = []
@@ -34,7 +34,7 @@ def outdir(tmp_path_factory):
             node = IlcNode(context=context, node_name=f"ilc_signoff_{k}", parameter_overrides=[
                 Parameter("output_dir", value=str(root)), Parameter("identification_s", value=32.0),
                 *[Parameter(n, value=v) for n, v in params]])
-            node.rig = InProcessRig(nan_at=-1)
+            node.rig = ModelRig("linear", name="inprocess")
             codes.append(run_iterate(node, io.StringIO(), err=io.StringIO()))
         finally:
             if node is not None:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
+from helpers.inprocess import ModelRig
 from ilc_drivefile.core.records import InputError, TimeHistory
 from ilc_drivefile.core.targetprep import (PrepOptions, UnitError, band_limit, highpass, offsets, out_of_band_pct,
                                            prepare_target, rate_ratio, resample, unit_factor)
@@ -116,34 +117,6 @@ def test_prepare_target_runs_the_steps_in_order_and_reports_each():
 
 
 # -- through iterate, on the default rig's model ---------------------------------------------
-class ModelRig:
-    """Stands in for the node's ROS rig client: a rig_sim model played in-process (no DDS)."""
-
-    def __init__(self, name: str = "suspension", **kwargs) -> None:
-        from ilc_drivefile.ros_rig import RigInfo
-        from rig_sim.core.registry import make_rig
-        self.model = m = make_rig(name, **kwargs)
-        self.info = RigInfo(name=f"inprocess-{name}", sample_rate=m.sample_rate, drive_channels=m.drive_channels,
-                            drive_units=m.drive_units, response_channels=m.response_channels,
-                            response_units=m.response_units, drive_limits=np.asarray(m.drive_limits),
-                            response_limits=np.asarray(m.response_limits), model=name)
-        self.sample_rate, self.drive_channels, self.drive_limits = m.sample_rate, m.drive_channels, m.drive_limits
-        self.response_limits = m.response_limits
-        self.name, self.last_drive_id, self.on_result, self.status = self.info.name, "", None, None
-        self.drive_label = ""
-        self.played: list[str] = []
-
-    def wait_for_rig(self, timeout_s):
-        return self.info
-
-    def topic(self, relative):
-        return f"/inprocess/{relative}"
-
-    def play(self, drive, purpose="", iteration=-1):
-        self.played.append(purpose)
-        return self.model.play(drive)
-
-
 def write_road_file(path, th: TimeHistory, rate: float, unit: str, extra=None) -> None:
     """``th`` (a 256 Hz target in N) as a road-load file at ``rate`` in ``unit`` (kN), with ``extra``
     (samples at the file's rate, added to the file's values) on top."""

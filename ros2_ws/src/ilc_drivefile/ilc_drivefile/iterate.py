@@ -144,7 +144,8 @@ def _run_in(node: IlcNode, run: RunDirectory, p: Prepared, out: TextIO, extra_ob
         extra["continued_from"] = p.continued_from
     header = {**report_header(run, info, target, s, p.target_sha256), "preparation": p.preparation,
               "drive_set": p.set_member}
-    report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate), header)
+    report = ReportRenderer(run, target, info, CampaignResult(config=s.config, sample_rate=info.sample_rate), header,
+                            live=s.live_report)
     observers = Observers(*recording.observers, ConsoleObserver(list(target.channel_names), s.config.band, out,
                                                                      node.get_logger().record),
                           ReportPublisher(node, list(target.channel_names)),

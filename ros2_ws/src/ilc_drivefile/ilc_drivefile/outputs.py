@@ -143,11 +143,12 @@ class ReportRenderer(Observer):
 
     So a campaign stopped by a signal has its report already (the 2 s of a clean stop are
     not spent drawing), and a long campaign's report can be read while it runs. Only this
-    worker draws until :meth:`final` (matplotlib is not thread-safe).
+    worker draws until :meth:`final` (matplotlib is not thread-safe). ``live=False``
+    (``report_every_iteration:=false``): nothing is drawn before :meth:`final`.
     """
 
     def __init__(self, run: RunDirectory, target: TimeHistory, info: RigInfo, result: CampaignResult,
-                 header: Optional[dict[str, Any]] = None) -> None:
+                 header: Optional[dict[str, Any]] = None, live: bool = True) -> None:
         self.run, self.target, self.info = run, target, info
         self.header = header
         self.snapshot = result                       # iterations without histories, but the last
@@ -158,6 +159,7 @@ class ReportRenderer(Observer):
         self.rendered: Optional[tuple] = None       # drawn_key of the report on disk
         self.fields: dict[str, Any] = {}
         self.keep: tuple[str, ...] = ()               # figures already drawn that cannot change
+        self.live = live
         self._thread = threading.Thread(target=self._work, name="report", daemon=True)
         self._thread.start()
 
@@ -172,6 +174,8 @@ class ReportRenderer(Observer):
 
     def _submit(self, snap: CampaignResult) -> None:
         self.snapshot = snap
+        if not self.live:
+            return
         with self._cond:
             self._pending = snap
             self._cond.notify_all()

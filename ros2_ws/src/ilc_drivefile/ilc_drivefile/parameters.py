@@ -136,6 +136,9 @@ PARAMETERS: tuple[Param, ...] = (
     Param("response_timeout_s", 60.0, "how long to wait for a response beyond the drive's own duration, s",
           _range(0.0, 86400.0, lo_open=True)),
     Param("save_iteration_drives", False, "also write every iteration's drive into the run directory"),
+    Param("report_every_iteration", True, "redraw report.md and its figures after every iteration while the "
+          "campaign runs; false = drawn once, when the campaign ends (less CPU beside the rig; a stop by a "
+          "signal then waits for that drawing)"),
     Param("rig_namespace", "", "namespace of the rig to use (e.g. /rig_a); empty = the only rig on the graph "
           "(watched for a second one until 5 s after iterate joined the graph, and at least 0.5 s after the "
           "first appears)"),
@@ -211,6 +214,11 @@ class IterateSettings:
     frf_from: str
     drive_format: str
     values: dict[str, Any]           # the parameter values as given (converted), for the record
+
+    @property
+    def live_report(self) -> bool:
+        """Whether the report is redrawn after every iteration (``report_every_iteration``)."""
+        return bool(self.values["report_every_iteration"])
 
     def preparation(self) -> PrepOptions:
         """The target preparation the ``target_*`` parameters ask for (:mod:`.core.targetprep`)."""

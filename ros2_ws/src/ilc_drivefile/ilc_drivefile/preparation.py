@@ -35,7 +35,7 @@ from .runlock import LockError, RunLock, RunLocked
 
 #: parameters a resumed campaign may change (how to reach the rig), the rest come from the checkpoint
 OPERATIONAL = ("rig_timeout_s", "response_timeout_s", "rig_namespace", "rig_name", "resume", "output_dir",
-               "continue_on_rig")
+               "continue_on_rig", "report_every_iteration")
 #: what names a rig: a resumed campaign continues only on the rig it ran on (unless continue_on_rig)
 IDENTITY = ("name", "model", "kernel")
 

@@ -13,6 +13,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .core.campaign import CampaignConfig
 from .core.files import check_against_rig
 from .core.records import InputError, TimeHistory
 from .core.targetprep import floor_of, prepare_target, unreachable
@@ -48,16 +49,14 @@ def target_for_rig(raw: TimeHistory, info: RigInfo, settings: IterateSettings,
     return target, report
 
 
-def lead_s(config: Any, sample_rate: float) -> float:
-    """The campaign's lead-in (= lead-out) on a rig at ``sample_rate``, s."""
-    scales = getattr(config, "scales", None)
-    return float(scales(sample_rate).lead_s) if callable(scales) else float(config.lead_s)
+def lead_s(config: CampaignConfig, sample_rate: float) -> float:
+    """The campaign's lead-in (= lead-out) on a rig at ``sample_rate``, s (:mod:`.core.campaign.scales`)."""
+    return float(config.scales(sample_rate).lead_s)
 
 
-def identification_s(config: Any, sample_rate: float) -> float:
+def identification_s(config: CampaignConfig, sample_rate: float) -> float:
     """The length of the campaign's identification noise on a rig at ``sample_rate``, s."""
-    scales = getattr(config, "scales", None)
-    return float(scales(sample_rate).identification_s) if callable(scales) else float(config.identification_s)
+    return float(config.scales(sample_rate).identification_s)
 
 
 def check_floor(target: TimeHistory, report: dict[str, Any], settings: IterateSettings) -> None:
