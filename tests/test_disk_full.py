@@ -70,6 +70,11 @@ def _check_run(root: Path, code: int, out: str, err: str) -> str:
     return "incomplete"
 
 
+def _bytes(size: str) -> int:
+    """``64k``/``1m`` as bytes (tmpfs's size option)."""
+    return int(size[:-1]) * {"k": 1024, "m": 1024 ** 2}[size[-1]]
+
+
 def _tmpfs(path: Path, size: str) -> bool:
     path.mkdir(parents=True, exist_ok=True)
     if os.geteuid() != 0:
@@ -86,7 +91,13 @@ def test_a_full_tmpfs_leaves_a_complete_or_a_clearly_incomplete_run(ros, tmp_pat
     try:
         code, out, err = _iterate(ros, mnt / "runs")
         kind = _check_run(mnt / "runs", code, out, err)
-        assert kind == ("complete" if size == "16m" else kind)
+        written = sum(f.stat().st_size for f in (mnt / "runs").rglob("*") if f.is_file())
+        if size == "16m":            # a whole run is about 1-2 MB: it fits
+            assert kind == "complete", (kind, written)
+        elif size == "64k":          # the record and the identification's FRF alone do not
+            assert kind == "incomplete", (kind, written)
+        else:                        # either, but a complete run is one that fit
+            assert kind == "incomplete" or written <= _bytes(size), (kind, written)
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
 

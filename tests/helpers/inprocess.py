@@ -31,7 +31,8 @@ class ModelRig:
         return self.info
 
     def topic(self, relative):
-        return f"/{self.name}/{relative}"
+        return f"/{self.name.replace('-', '_')}/{relative}"       # a topic name has no '-'
+
 
     def play(self, drive, purpose="", iteration=-1):
         self.played.append(purpose)
