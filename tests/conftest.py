@@ -180,3 +180,28 @@ class Rig:
         return "".join(self.lines)
 
 
+
+
+#: the project's executables (and what puts a process into a network namespace): a test that starts
+#: one is a process test, marked ``slow`` (``scripts/test --fast`` leaves it out)
+PROCESS_COMMANDS = ("iterate", "rig_sim", "runs", "ros2run", "demo", "setup", "netns", "node")
+
+
+@pytest.fixture(autouse=True)
+def _process_tests_are_marked_slow(request, monkeypatch):
+    """A test not marked ``slow`` that starts one of :data:`PROCESS_COMMANDS` fails naming it,
+    so the fast tier stays free of process tests."""
+    if request.node.get_closest_marker("slow") is not None:
+        yield
+        return
+    real = subprocess.Popen.__init__
+
+    def guarded(self, args, *rest, **kwargs):
+        words = [str(a) for a in (args if isinstance(args, (list, tuple)) else str(args).split())]
+        started = [w for w in words if Path(w).name in PROCESS_COMMANDS]
+        if started:
+            raise AssertionError(f"{request.node.nodeid} starts {started[0]!r}: mark it @pytest.mark.slow")
+        real(self, args, *rest, **kwargs)
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", guarded)
+    yield

@@ -35,6 +35,7 @@ def test_campaign_config_defaults_are_iterates_defaults():
 @pytest.mark.parametrize("method,preset", [("classical", None), ("qnilc", "fast"), ("qnilc", "paper"),
                                            ("qnilc", "complex-band"),
                                            ("qnilc", "adaptive")])
+@pytest.mark.slow
 def test_a_campaign_resumed_from_any_checkpoint_ends_as_the_uninterrupted_one(tmp_path, method, preset):
     target = road_like_target(seconds=6.0)
     cfg = _small(method=method, **({"qnilc": QNILC_PRESETS[preset]} if preset else {}), tolerance_pct=0.05,

@@ -155,6 +155,7 @@ def test_a_loadable_but_wrong_checkpoint_is_refused_naming_the_field(good, tmp_p
     assert needle in _refused(path, good)
 
 
+@pytest.mark.slow
 def test_load_state_raises_only_value_errors_whatever_the_metadata_holds(good, tmp_path):
     """Every metadata field replaced by values of every other type: ValueError or a state the
     checks then accept or refuse with a ValueError -- never another exception."""

@@ -43,6 +43,7 @@ def test_a_console_stream_goes_silent_when_its_pipe_closes():
     assert silent.lost
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("closed", ["stdout", "stderr", "both"])
 def test_a_closed_console_does_not_fail_a_converged_campaign(tmp_path, closed):
     """run_iterate with its console pipes closed after one line: exit 0, summary converged, every file."""

@@ -19,7 +19,7 @@ from helpers.inprocess import ModelRig
 def _iterate(ros, out_dir: Path) -> tuple[int, str, str]:
     from ilc_drivefile.iterate import run_iterate
     from ilc_drivefile.node import IlcNode
-    ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_{abs(hash(out_dir)) % 10**8}", parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_{abs(hash(out_dir)) % 10**8}", parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("output_dir", value=str(out_dir)), Parameter("identification_s", value=32.0),
         Parameter("nfft", value=256), Parameter("method", value="classical"), Parameter("max_iterations", value=2),
         Parameter("tolerance_pct", value=1e-4), Parameter("save_iteration_drives", value=True),
@@ -83,6 +83,7 @@ def _tmpfs(path: Path, size: str) -> bool:
                           capture_output=True).returncode == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("size", ["64k", "1m", "3m", "16m"])
 def test_a_full_tmpfs_leaves_a_complete_or_a_clearly_incomplete_run(ros, tmp_path, size):
     mnt = tmp_path / "disk"
@@ -102,6 +103,7 @@ def test_a_full_tmpfs_leaves_a_complete_or_a_clearly_incomplete_run(ros, tmp_pat
         subprocess.run(["umount", str(mnt)], capture_output=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fail_at", [1, 3, 8, 1000])
 def test_a_simulated_enospc_at_the_nth_write(ros, tmp_path, monkeypatch, fail_at):
     """Every atomic write (drives, checkpoints, figures, summary) after the first ``fail_at``-1

@@ -109,6 +109,7 @@ def _method_parameters(method: str) -> list:
     return [Parameter("method", value="qnilc"), Parameter("variant", value=method)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_iterate_writes_drive_final_and_every_iteration_drive_with_zero_ends(tmp_path, method):
     """A campaign of every preset (and classical) through run_iterate (in-process rig: the suspension

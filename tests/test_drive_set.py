@@ -66,6 +66,7 @@ def test_the_shipped_example_schedule_names_three_files_that_exist():
     assert all(Path(t.file).is_file() for t in ds.targets)
 
 
+@pytest.mark.slow
 def test_the_example_sets_files_are_rebuilt_byte_for_byte():
     import subprocess
     import sys
@@ -108,7 +109,7 @@ class FailingRig(ModelRig):
 def _run_set(ros, out_dir: Path, rig, name: str, **params):
     from ilc_drivefile.iterate import run_iterate
     from ilc_drivefile.node import IlcNode
-    ilc = ros.add(IlcNode(context=ros.context, node_name=name, parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, node_name=name, parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("output_dir", value=str(out_dir)), *[Parameter(k, value=v) for k, v in params.items()]]))
     ilc.rig = rig
     out, err = io.StringIO(), io.StringIO()
@@ -129,6 +130,7 @@ def example_set(tmp_path_factory):
     return {"code": code, "out": out, "err": err, "run": (root / "runs" / "latest").resolve(), "played": rig.played}
 
 
+@pytest.mark.slow
 def test_the_example_set_converges_on_one_identification_with_a_folder_and_a_summary_per_target(example_set):
     assert example_set["code"] == 0, example_set["out"] + example_set["err"]
     run = example_set["run"]
@@ -198,6 +200,7 @@ def test_runs_list_and_show_understand_a_set(example_set, capsys):
     assert "is a drive set" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_set_that_failed_in_its_second_target_resumes_to_the_same_drives(ros, tmp_path, example_set):
     """The rig returns NaN in the second target (exit 3, the set's summary says so); resume:=latest
     keeps the first target, continues the second from its checkpoint, starts the third: the same
@@ -229,6 +232,7 @@ def test_a_set_that_failed_in_its_second_target_resumes_to_the_same_drives(ros, 
 
 
 # -- over DDS: kill -9 in the middle of the second target, then resume ----------------------------
+@pytest.mark.slow
 def test_kill_9_in_the_second_target_then_resume_ends_with_the_uninterrupted_sets_drives(tmp_path, example_set):
     """rig_sim (no transducer noise) and iterate in their own processes: the example set killed with
     SIGKILL inside a playout of its second target and resumed with resume:=latest ends with the same
@@ -313,6 +317,7 @@ def test_a_bad_set_is_refused_in_one_line_before_anything_is_played(ros, tmp_pat
         settings_from_values({"target_highpass_hz": 0.5})
 
 
+@pytest.mark.slow
 def test_a_stop_in_the_second_target_exits_130_naming_the_set_to_resume(ros, tmp_path):
     """SIGINT's stop request during the second target: its playout is not started, the target's and
     the set's summaries say so, the error line names the set for resume:=, and the set resumes."""
@@ -333,7 +338,7 @@ def test_a_stop_in_the_second_target_exits_130_naming_the_set_to_resume(ros, tmp
             if self.initials == 2 and record.iteration == 1:
                 stop.request("stopped by SIGINT", signal.SIGINT)
 
-    ilc = ros.add(IlcNode(context=ros.context, node_name="ilc_set_stop", stop=stop, parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, node_name="ilc_set_stop", stop=stop, parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("output_dir", value=str(tmp_path / "runs")), Parameter("drive_set", value="example")]))
     ilc.rig = ModelRig(noise_pct=0.0)
     out, err = io.StringIO(), io.StringIO()
@@ -350,6 +355,7 @@ def test_a_stop_in_the_second_target_exits_130_naming_the_set_to_resume(ros, tmp
     assert json.loads((run / "summary.json").read_text())["totals"]["converged"] == 3
 
 
+@pytest.mark.slow
 def test_a_set_on_a_reused_identification_plays_none(ros, tmp_path, example_set):
     """frf_from:= serves the whole set: no target identifies, the set's summary counts none."""
     from ilc_drivefile.core.driveset import example_schedule

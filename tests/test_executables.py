@@ -11,6 +11,8 @@ import pytest
 
 from conftest import Rig, env as _env, executable, next_domain_id
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 EXECUTABLES = [("ilc_drivefile", "iterate"), ("rig_sim", "rig_sim")]
 
 

@@ -40,6 +40,7 @@ def test_trip_is_reported_drives_are_rejected_until_reset(ros):
     assert client.result("after-reset").result == PlayoutResult.RESULT_COMPLETED
 
 
+@pytest.mark.slow
 def test_campaign_stops_on_a_trip_with_the_completed_iterations(ros):
     """The ILC node against the default rig: its drives must carry the rig's name."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus

@@ -10,6 +10,8 @@ import pytest
 
 from conftest import env as _env, executable, next_domain_id
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 
 def _iterate(args: list[str], timeout: float = 60) -> subprocess.CompletedProcess:
     return subprocess.run([executable("ilc_drivefile", "iterate"), "--ros-args", *args], env=_env(next_domain_id()),

@@ -13,6 +13,8 @@ import pytest
 from conftest import Rig, env as _env, executable, next_domain_id
 from helpers.processes import Iterate, iterate
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_stops_within_2_s_and_writes_the_outputs(tmp_path: Path, sig, code):

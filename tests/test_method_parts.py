@@ -50,6 +50,7 @@ def _without(part: str) -> CampaignConfig:
     ("band-channel-gains", [("noisy", 2), ("full-vehicle", 1)]),  # ... per band
     ("initial-shape", [("resonance", 0), ("resonance", 1)]),      # the mode's shape at 10 %
 ])
+@pytest.mark.slow
 def test_a_part_of_the_default_saves_playouts_where_it_is_meant_to(part, cases):
     """Summed over two cases where the part matters: fewer playouts to 1 % with it than without it."""
     mine = without = 0
@@ -69,6 +70,7 @@ def test_the_contact_windows_save_a_playout_on_a_stiff_rebound_stop():
     assert classical is None or mine <= classical, (mine, classical)
 
 
+@pytest.mark.slow
 def test_the_first_step_shape_correction_beats_the_best_classical_gain_on_the_full_vehicle():
     """The 12-channel vehicle: what the band gains cannot learn there is how the rear forces answer
     the vertical drives; the 10 % playout shows it. Classical 0.875 is the best fixed gain."""

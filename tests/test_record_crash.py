@@ -13,6 +13,8 @@ import pytest
 
 from conftest import REPO, road_like_target
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 pytest.importorskip("rig_msgs.msg")
 
 CHILD = textwrap.dedent("""

@@ -72,6 +72,7 @@ def _counts(path: Path) -> Counter:
         return Counter(ch.topic for _, ch, _ in make_reader(fh).iter_messages())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["campaign", "tripped"])
 def test_rosbags_decodes_every_message(records, which):
     pytest.importorskip("rosbags", reason="rosbags is not installed (requirements/python.txt has it)")
@@ -122,6 +123,7 @@ def _foxglove_decoder(tmp_path_factory) -> Path:
     return cache
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["campaign", "tripped"])
 def test_foxglove_decoders_decode_every_message_with_no_trailing_bytes(records, which, tmp_path_factory):
     cache = _foxglove_decoder(tmp_path_factory)

@@ -13,6 +13,7 @@ from conftest import road_like_target
 pytest.importorskip("rig_msgs.msg")
 
 
+@pytest.mark.slow
 def test_the_recording_over_ros_logs_the_wire_and_an_interlock(ros, tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -29,7 +30,7 @@ def test_the_recording_over_ros_logs_the_wire_and_an_interlock(ros, tmp_path):
     peak = np.abs(target).max(axis=0)
     ros.add(RigSimNode(context=ros.context, parameter_overrides=[
         Parameter("rig", value="linear"), Parameter("response_limits", value=[float(v) for v in 0.6 * peak])]))
-    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("gain", value=1.0)]))
+    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("report_every_iteration", value=False), Parameter("gain", value=1.0)]))
     info = ilc.rig.wait_for_rig(10.0)
     th = TimeHistory(data=target, sample_rate=info.sample_rate, channel_names=tuple(info.response_channels),
                      units=tuple(info.response_units))

@@ -27,6 +27,7 @@ def finished(tmp_path_factory):
     return {"rig": rig, "target": target, "result": result, "run": run, "out": out}
 
 
+@pytest.mark.slow
 def test_every_figure_is_a_png_and_report_md_links_it(finished):
     from ilc_drivefile.report import FIGURES
     rep = finished["out"]["report"]
@@ -68,6 +69,7 @@ def test_every_file_is_written_atomically(finished):
     assert names == sorted(["report.md"] + list(finished["out"]["report"]["figures"].values()))
 
 
+@pytest.mark.slow
 def test_the_report_uses_the_results_final_response(tmp_path):
     """The core keeps only the last accepted response, as ``result.final_response``."""
     from ilc_drivefile.core.campaign import CampaignConfig, run_campaign

@@ -12,6 +12,8 @@ import pytest
 
 from conftest import next_domain_id
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 
 def executable() -> str:
     from ament_index_python.packages import get_package_prefix

@@ -15,6 +15,8 @@ import pytest
 from conftest import Rig, env as _env, executable, next_domain_id
 from helpers.processes import error_lines, iterate
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 
 def test_two_rigs_and_no_choice_exit_3_naming_both_and_a_choice_plays_only_that_one(tmp_path):
     domain = next_domain_id()

@@ -180,6 +180,7 @@ def test_kernel_is_compiled_into_the_cache_keyed_by_the_source_hash(tmp_path):
     assert library_path(kernel_source() + "\n/* changed */\n").name != libs[0].name
 
 
+@pytest.mark.slow
 def test_without_a_compiler_or_with_pure_python_the_twin_runs(tmp_path):
     out = _backend_in_subprocess({"RIG_SIM_PURE_PYTHON": "1"})
     assert out.returncode == 0, out.stderr

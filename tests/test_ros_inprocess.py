@@ -10,6 +10,7 @@ from rclpy.parameter import Parameter
 from helpers.inprocess import ModelRig
 
 
+@pytest.mark.slow
 def test_classical_gain_half_lowers_every_channel_monotonically(ros):
     """The default rig and the embedded target, over ROS topics, on one executor."""
     from ilc_drivefile.core.campaign import run_campaign
@@ -18,7 +19,7 @@ def test_classical_gain_half_lowers_every_channel_monotonically(ros):
     from rig_sim.node import RigSimNode
 
     rig_node = ros.add(RigSimNode(context=ros.context, parameter_overrides=[Parameter("seed", value=3)]))
-    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("method", value="classical"), Parameter("gain", value=0.5), Parameter("max_iterations", value=5)]))
     info = ilc.rig.wait_for_rig(10.0)
     assert info.response_channels == rig_node.model.response_channels
@@ -34,6 +35,7 @@ def test_classical_gain_half_lowers_every_channel_monotonically(ros):
     assert result.playouts == {"identification": 1, "initial": 1, "estimating": 0, "iteration": 5, "rejected": 0}
 
 
+@pytest.mark.slow
 def test_qnilc_reaches_tolerance_on_the_default_rig_over_ros(ros):
     from ilc_drivefile.core.campaign import run_campaign
     from ilc_drivefile.core.targets import default_target
@@ -50,6 +52,7 @@ def test_qnilc_reaches_tolerance_on_the_default_rig_over_ros(ros):
     assert result.iterations[-1].iteration <= 5
 
 
+@pytest.mark.slow
 def test_force_blocks_stream_at_the_real_time_factor(ros):
     from ilc_drivefile.node import IlcNode
     from rig_msgs.msg import ForceBlock
@@ -79,6 +82,7 @@ def test_force_blocks_stream_at_the_real_time_factor(ros):
     assert blocks[0].channels[0].name == rig_node.model.response_channels[0]
 
 
+@pytest.mark.slow
 def test_run_iterate_publishes_target_and_reports_and_writes_the_run(ros, tmp_path):
     """The iterate job on one executor: ilc/target latched, one IterationReport per iteration
     carrying the played drive's id, and a summary that agrees with the reports."""
@@ -92,7 +96,7 @@ def test_run_iterate_publishes_target_and_reports_and_writes_the_run(ros, tmp_pa
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     ros.add(RigSimNode(context=ros.context, parameter_overrides=[Parameter("rig", value="linear")]))
-    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("output_dir", value=str(tmp_path)), Parameter("identification_s", value=32.0),
         Parameter("save_iteration_drives", value=True)]))
     reports, targets = [], []
@@ -124,6 +128,7 @@ def test_run_iterate_publishes_target_and_reports_and_writes_the_run(ros, tmp_pa
     assert final.channel_names == ("drive_Fx", "drive_Fy", "drive_Z") and final.units == ("N", "N", "mm")
 
 
+@pytest.mark.slow
 def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, tmp_path):
     import io
     import json
@@ -131,7 +136,7 @@ def test_a_rig_returning_nan_mid_campaign_exits_3_and_keeps_the_iterations(ros, 
     from ilc_drivefile.iterate import ExitCode, run_iterate
     from ilc_drivefile.node import IlcNode
 
-    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("output_dir", value=str(tmp_path)), Parameter("identification_s", value=32.0),
         Parameter("method", value="classical"), Parameter("tolerance_pct", value=1e-4),
         Parameter("target_band_filter", value=True)]))
@@ -163,7 +168,7 @@ def test_what_only_the_rig_makes_impossible_is_refused_before_a_run_exists(ros, 
     from ilc_drivefile.iterate import run_iterate
     from rig_msgs.msg import RigStatus
 
-    ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_{word}_{len(params)}", parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_{word}_{len(params)}", parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("output_dir", value=str(tmp_path / "runs")), *[Parameter(k, value=v) for k, v in params]]))
     ilc.rig = ModelRig("linear", name="inprocess")
     if not params:
@@ -176,6 +181,7 @@ def test_what_only_the_rig_makes_impossible_is_refused_before_a_run_exists(ros, 
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow
 def test_a_csv_target_without_time_column_needs_sample_rate(ros, tmp_path):
     """A CSV of channels only is refused without ``sample_rate:=`` (naming it) and used with it."""
     import io
@@ -190,7 +196,7 @@ def test_a_csv_target_without_time_column_needs_sample_rate(ros, tmp_path):
     lines += [",".join(repr(float(v)) for v in row) for row in t.data[:2048]]
     csv.write_text("\n".join(lines) + "\n")
     for k, (params, code) in enumerate((([], 2), ([Parameter("sample_rate", value=256)], 0))):
-        ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_csv_{k}", parameter_overrides=[
+        ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_csv_{k}", parameter_overrides=[Parameter("report_every_iteration", value=False),
             Parameter("target_file", value=str(csv)), Parameter("output_dir", value=str(tmp_path / f"runs{k}")),
             Parameter("identification_s", value=32.0), Parameter("nfft", value=256), *params]))
         ilc.rig = ModelRig("linear", name="inprocess")
@@ -200,3 +206,36 @@ def test_a_csv_target_without_time_column_needs_sample_rate(ros, tmp_path):
             (line,) = err.getvalue().splitlines()
             assert "no_time.csv" in line and "sample_rate" in line
             assert not (tmp_path / f"runs{k}").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("live", [True, False])
+def test_report_every_iteration_false_draws_the_report_once_at_the_end(ros, tmp_path, monkeypatch, live):
+    """``report_every_iteration:=false``: the report worker draws nothing while the campaign runs;
+    the report is still written, once, when it ends (true: the worker draws during the campaign)."""
+    import io
+    import threading
+
+    from ilc_drivefile import outputs
+    from ilc_drivefile.iterate import run_iterate
+    from ilc_drivefile.node import IlcNode
+
+    drawn: list[str] = []
+    real = outputs.write_report_into
+
+    def counting(*args, **kwargs):
+        drawn.append(threading.current_thread().name)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(outputs, "write_report_into", counting)
+    ilc = ros.add(IlcNode(context=ros.context, node_name=f"ilc_live_{int(live)}", parameter_overrides=[
+        Parameter("report_every_iteration", value=live), Parameter("output_dir", value=str(tmp_path / "runs")),
+        Parameter("method", value="classical"), Parameter("gain", value=0.5), Parameter("max_iterations", value=3),
+        Parameter("tolerance_pct", value=1e-3), Parameter("target_band_filter", value=True)]))
+    ilc.rig = ModelRig("linear", name="inprocess")
+    out, err = io.StringIO(), io.StringIO()
+    assert run_iterate(ilc, out, err=err) in (0, 1), err.getvalue()
+    run = next((tmp_path / "runs").iterdir())
+    assert (run / "report.md").exists()
+    during = [name for name in drawn if name == "report"]
+    assert (len(during) > 0) if live else (during == [] and len(drawn) == 1), drawn

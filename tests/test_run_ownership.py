@@ -18,6 +18,8 @@ import pytest
 from conftest import Rig, env as _env, executable, next_domain_id, road_like_target
 from helpers.processes import Iterate
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 #: a short campaign: 4 s target (6 s played), classical ILC that never reaches its tolerance
 CAMPAIGN = ("identification_s:=8.0", "nfft:=256", "method:=classical", "tolerance_pct:=0.0001",
             "max_iterations:=4", "rig_timeout_s:=20.0", "target_band_filter:=true")   # below the CSV's floor

@@ -15,6 +15,8 @@ import pytest
 
 from conftest import executable
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 pytest.importorskip("mcap")
 MAGIC = b"\x89MCAP0\r\n"
 

@@ -116,6 +116,7 @@ def test_only_records_above_the_piece_size_are_split_and_few_are_held_at_once():
     assert asm.dropped == ["a"] and asm.missing("a") is None and asm.missing("c") == list(range(1, 11))
 
 
+@pytest.mark.slow
 def test_a_drive_and_its_response_cross_ros_in_pieces(ros, monkeypatch):
     """rig_sim and the rig client with a small piece size: both directions in pieces, the
     response equal to the rig model's own playout; a small drive still one message."""

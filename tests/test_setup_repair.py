@@ -8,6 +8,10 @@ from pathlib import Path
 
 import numpy
 
+import pytest
+
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "repair_wheel_cmake.py"
 BROKEN = ('set_target_properties(std_msgs::std_msgs__rosidl_generator_py PROPERTIES\n'
           '  INTERFACE_INCLUDE_DIRECTORIES "/opt/python/cp311-cp311/include/python3.11;'

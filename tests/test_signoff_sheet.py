@@ -52,6 +52,7 @@ def _main(capsys, *argv):
     return code, cap.out, cap.err
 
 
+@pytest.mark.slow
 def test_the_report_is_a_sign_off_sheet(outdir):
     run = outdir["bands"]
     text = (run / "report.md").read_text()

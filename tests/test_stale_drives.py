@@ -20,6 +20,8 @@ import pytest
 
 from conftest import env as _env, executable, next_domain_id, road_like_target
 
+pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
+
 
 class Timed:
     """A process whose output lines are kept with their arrival times."""
@@ -286,7 +288,7 @@ def test_a_drive_given_up_on_after_its_timeout_is_aborted_on_the_rig(ros, scenar
     results = Results(ros)
     ros.add(RigSimNode(context=ros.context, namespace=NS, parameter_overrides=[
         Parameter("rig", value="linear"), Parameter("real_time_factor", value=0.25)]))
-    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("response_timeout_s", value=0.5),
+    ilc = ros.add(IlcNode(context=ros.context, parameter_overrides=[Parameter("report_every_iteration", value=False), Parameter("response_timeout_s", value=0.5),
                                                                      Parameter("rig_namespace", value=NS)]))
     ilc.rig.wait_for_rig(10.0)
     drive = np.zeros((512, 3))                                 # 2 s: 8 s at 0.25 x real time

@@ -131,7 +131,7 @@ def write_road_file(path, th: TimeHistory, rate: float, unit: str, extra=None) -
 def run_node(ros, tmp_path, name, rig, **params):
     from ilc_drivefile.iterate import run_iterate
     from ilc_drivefile.node import IlcNode
-    ilc = ros.add(IlcNode(context=ros.context, node_name=name, parameter_overrides=[
+    ilc = ros.add(IlcNode(context=ros.context, node_name=name, parameter_overrides=[Parameter("report_every_iteration", value=False),
         Parameter("output_dir", value=str(tmp_path / name)), *[Parameter(k, value=v) for k, v in params.items()]]))
     ilc.rig = rig
     out, err = io.StringIO(), io.StringIO()
@@ -139,6 +139,7 @@ def run_node(ros, tmp_path, name, rig, **params):
     return code, out.getvalue(), err.getvalue()
 
 
+@pytest.mark.slow
 def test_a_512_hz_target_in_kN_on_the_256_hz_default_rig_is_resampled_converted_and_converges(ros, tmp_path):
     from ilc_drivefile.core.targets import default_target
     t = default_target()
@@ -162,6 +163,7 @@ def test_a_512_hz_target_in_kN_on_the_256_hz_default_rig_is_resampled_converted_
     assert "Fz_vert: kN → N (×1000)" in report
 
 
+@pytest.mark.slow
 def test_content_above_the_band_beyond_the_tolerance_is_refused_or_band_filtered(ros, tmp_path):
     """3 % of Fz_vert's RMS at 70 Hz (inside the 512 Hz file and the 256 Hz rig, above the 50 Hz band):
     refused in one line naming the channel and its floor before anything is played; with

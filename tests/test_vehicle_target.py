@@ -98,6 +98,7 @@ def test_the_targets_car_has_the_rigs_geometry():
     assert m.wheelbase * (1 - m.front_share) == pytest.approx(v.cg_behind_front_axle, abs=0.01)
 
 
+@pytest.mark.slow
 def test_regeneration_matches_the_shipped_file(target):
     fresh = synthesize_vehicle_target()
     np.testing.assert_array_equal(target.data, fresh.data.astype(np.float32))
