@@ -32,25 +32,17 @@ from rig_msgs.msg import PlayoutLease, PlayoutResult, RigStatus, TimeHistory, Ti
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
+from .rig_discovery import DISCOVERY_GRACE_S, DISCOVERY_SETTLE_S, RigDiscovery  # noqa: F401
 from .rig_info import (RigAborted, RigError, RigInfo, RigSilent, RigTripped, _normalise, check_rig_info,  # noqa: F401
                        expects_pieces, other_rig, status_namespaces, with_response)
 from .rig_watch import (CLIENT_STALL_S, LEASE_PERIOD_S, SILENT_MIN_S, SILENT_PERIODS, Heartbeat, InFlight,  # noqa: F401
                         StatusSeen, fresh, lease_for)
 
-#: how long after this process joined the graph (the rig client was made) it is watched for a second
-#: rig before the only one seen is taken, s. Discovery needs this much: a participant that misses
-#: the initial announcement burst is found at the next periodic one (Fast DDS: every 3 s); measured
-#: from the first rig seen, 1 s lost the race on a loaded 2-core machine, 3 s lost it in 2 of 8 runs,
-#: 5 s in none. Counted from the join, not from the first sighting, so the watch overlaps the start
-#: of iterate and of a rig started with it (the demo) instead of adding 5 s after the rig appears.
-DISCOVERY_GRACE_S = 5.0
-#: and at least this long after the first rig was seen, s
-DISCOVERY_SETTLE_S = 0.5
 #: a response in pieces none of which arrived for this long is incomplete (the drive is retried), s
 PIECE_IDLE_S = 30.0
 
 
-class RosRig:
+class RosRig(RigDiscovery):
     """Client side of the rig contract, created on an ILC node that an executor spins elsewhere.
 
     ``namespace``: where the rig's topics are ("" = find the only rig on the graph);
@@ -83,12 +75,6 @@ class RosRig:
         self.connected_namespace: Optional[str] = None
         self._pieces = PieceBox(prefix=self.campaign_tag + "-")
         self._inflight: Optional[InFlight] = None   # the drive waited for, watched for a restarted rig
-
-    # -- topics of the chosen rig ------------------------------------------------------------
-    def topic(self, relative: str) -> str:
-        """The full name of one of the rig's topics (``rig/status`` -> ``/rig_a/rig/status``)."""
-        ns = self.connected_namespace if self.connected_namespace is not None else self.namespace
-        return f"{ns}/{relative}" if ns else f"/{relative}"
 
     def _connect(self, namespace: str) -> None:
         if self.connected_namespace == namespace:
@@ -125,106 +111,6 @@ class RosRig:
         """Wake a waiting ``play`` (a stop was requested)."""
         with self._cond:
             self._cond.notify_all()
-
-    @property
-    def status(self) -> Optional[RigStatus]:
-        return self._statuses.get(self.info.name) if self.info is not None else None
-
-    # -- finding the rig -----------------------------------------------------------------------
-    def _choose_namespace(self, deadline: float) -> str:
-        if self.namespace:
-            return self.namespace
-        first_seen: Optional[float] = None
-        while True:
-            found = status_namespaces(self.node)
-            now = time.monotonic()
-            if found and first_seen is None:
-                first_seen = now
-            if len(found) > 1:
-                raise RigError(f"{len(found)} rigs visible, in namespaces {', '.join(repr(f or '/') for f in found)}: "
-                               "choose one with rig_namespace:=<namespace>")
-            if found and ((now - self.joined >= DISCOVERY_GRACE_S and now - first_seen >= DISCOVERY_SETTLE_S)
-                          or now >= deadline):
-                return found[0]
-            if now >= deadline:
-                raise RigError(f"no rig: no {STATUS_TOPIC} topic on the graph within the timeout "
-                               "(is rig_sim or the rig bridge running, on the same ROS_DOMAIN_ID?)")
-            time.sleep(0.05)
-
-    def _choose_status(self, deadline: float, timeout_s: float) -> RigStatus:
-        first: Optional[float] = None
-        with self._cond:
-            while True:
-                now = time.monotonic()
-                names = sorted(self._statuses)
-                if names and first is None:
-                    first = now
-                if self.rig_name and self.rig_name in self._statuses:
-                    return self._statuses[self.rig_name]
-                if not self.rig_name and len(names) > 1:
-                    raise RigError(f"{len(names)} rigs share the namespace {self.connected_namespace or '/'!r}: "
-                                   f"{', '.join(map(repr, names))}; choose one with rig_name:=<name>")
-                if not self.rig_name and names and (now - first >= DISCOVERY_SETTLE_S or now >= deadline):
-                    publishers = self.node.count_publishers(self.topic(STATUS_TOPIC))
-                    if publishers > 1:
-                        raise RigError(f"{publishers} rigs publish {self.topic(STATUS_TOPIC)} under the one name "
-                                       f"{names[0]!r}: give each its own rig_name or namespace")
-                    return self._statuses[names[0]]
-                if now >= deadline:
-                    seen = f"; it sees {', '.join(map(repr, names))}" if names else ""
-                    want = f" named {self.rig_name!r}" if self.rig_name else ""
-                    raise RigError(f"no rig{want}: nothing on {self.topic(STATUS_TOPIC)} within {timeout_s:g} s{seen}")
-                self._cond.wait(min(deadline - now, 0.1))
-
-    def wait_for_rig(self, timeout_s: float) -> RigInfo:
-        """Find the rig, wait for its status and its drive subscription; RigError if there is none
-        or more than one to choose from."""
-        deadline = time.monotonic() + timeout_s
-        self._connect(self._choose_namespace(deadline))
-        st = self._choose_status(deadline, timeout_s)
-        assert self.pub_drive is not None
-        while self.pub_drive.get_subscription_count() == 0:
-            if time.monotonic() > deadline:
-                raise RigError(f"no rig: nobody subscribes to {self.pub_drive.topic_name} within {timeout_s:g} s")
-            time.sleep(0.05)
-        info = RigInfo.from_status(st, self.connected_namespace or "")
-        check_rig_info(info)
-        with self._cond:
-            self.info = info
-            self.heartbeat.beat(getattr(st, "status_period", 0.0))
-        return self.info
-
-    def _require_info(self) -> RigInfo:
-        if self.info is None:
-            raise RigError("rig not connected: call wait_for_rig first")
-        return self.info
-
-    # -- the Rig protocol of the campaign core ---------------------------------------------
-    @property
-    def sample_rate(self) -> float:
-        return self._require_info().sample_rate
-
-    @property
-    def drive_channels(self) -> list[str]:
-        return self._require_info().drive_channels
-
-    @property
-    def response_channels(self) -> list[str]:
-        return self._require_info().response_channels
-
-    @property
-    def drive_limits(self) -> Optional[np.ndarray]:
-        lim = self._require_info().drive_limits
-        return lim if lim.size else None
-
-    @property
-    def response_limits(self) -> Optional[np.ndarray]:
-        lim = self._require_info().response_limits
-        return lim if lim.size else None
-
-    @property
-    def name(self) -> str:
-        return self._require_info().name
 
     def play(self, drive: np.ndarray, purpose: str = "", iteration: int = -1) -> np.ndarray:
         """Publish ``drive`` to the rig and return its response; RigError if it did not play it.
