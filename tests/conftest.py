@@ -147,6 +147,18 @@ def env(domain: int) -> dict[str, str]:
     return out
 
 
+def stop_process(proc: subprocess.Popen, reader: threading.Thread, sig: int = signal.SIGINT) -> None:
+    """Stop a child process with ``sig`` (killed after 10 s) and let its output reader finish."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    reader.join(timeout=5)
+
+
 class Rig:
     """rig_sim in its own process (and optionally its own namespace or network namespace)."""
 
@@ -169,14 +181,7 @@ class Rig:
             time.sleep(0.05)
 
     def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._reader.join(timeout=5)
+        stop_process(self.proc, self._reader)
         return "".join(self.lines)
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import env as _env, executable, next_domain_id, road_like_target
+from conftest import env as _env, executable, next_domain_id, road_like_target, stop_process
 
 pytestmark = pytest.mark.slow      # process tests (scripts/test --fast leaves them out)
 
@@ -53,14 +53,7 @@ class Timed:
         raise AssertionError(f"no line with {needle!r}:\n{self.text()}")
 
     def stop(self, sig=signal.SIGINT) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._reader.join(timeout=5)
+        stop_process(self.proc, self._reader, sig)
         return self.text()
 
 
