@@ -109,14 +109,17 @@ def _limited_and_by_hand(case: EnvelopeCase, iterations: int = 8):
 
 def test_binding_drive_limits_on_a_linear_rig_leave_no_channel_worse_than_clipping_by_hand():
     """Limits that bind on 0.5 % of the converged drive's samples on two of three channels of a
-    linear rig: every drive played is inside, and every channel's final error is within 0.5 % of
-    itself of the unconstrained converged drive clipped to the limits (on a linear rig the projected
-    campaign's fixed point is that drive: Z e = 0 wherever no limit binds; measured 0.3 % above it
-    in one channel, where the default stops because a projected step no longer lowers the total
-    error, and classical 0.75 reaches it after 5 iterations)."""
+    linear rig: every drive played is inside, and every channel's final error is no more than that
+    of the unconstrained converged drive clipped to the limits (on a linear rig the projected
+    campaign's fixed point is that drive: Z e = 0 wherever no limit binds). The window and channel
+    gains, measured on projected steps, shape a direction that does not descend here: the classical
+    fallback along the error as measured does, and the steps stay classical (before, the default
+    stopped after one iteration at 6.043 % in channel 2 against the clipped drive's 6.026 %)."""
     res, _, by_hand = _limited_and_by_hand(_case(limit_share=0.005, limited_channels=0.67))
     final = res.iterations[-1].rms_error_pct
-    assert np.all(final <= 1.005 * by_hand + 1e-3), (final, by_hand)
+    assert np.all(final <= by_hand + 1e-3), (final, by_hand)
+    rejected = res.playouts["rejected"]
+    assert rejected <= 4 < res.playouts["iteration"], res.playouts      # classical steps, one playout each
     assert res.limits is not None and res.limits["binding"]
 
 

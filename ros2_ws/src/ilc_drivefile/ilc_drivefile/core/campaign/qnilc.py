@@ -64,7 +64,15 @@ class QnilcStrategy:
             step.direction, step.gains, step.equiv = step.plan_direction, step.plan_gains, step.plan_equiv
             step.plan_direction = step.plan_gains = step.plan_equiv = None
             step.planned, step.shaped = True, ""
+        elif step.classical and step.prior is not None and self.gains.fallback(step.prior) is not None:
+            # the last step's shaped direction gave no descent where the classical step along the
+            # error as measured did: steps stay classical (halved when rejected) until one is rejected
+            step.direction = self._direction(ctx, state, ShapedError(ctx.error(state.response)))
+            step.gains = step.equiv = self.gains.fallback(step.prior)
+            step.planned, step.shaped, step.fallback = False, "", True
+            step.attempts, step.halvings = 1, 1          # a rejection halves it (no hindsight replay)
         else:
+            step.fallback = False
             error = ShapedError(ctx.error(state.response))
             step.shaped = ",".join(s.name for s in self.shapers if s.shape(error, ctx, state))    # 1. shapers
             step.direction = self._direction(ctx, state, error)                                   # 2. direction
@@ -92,10 +100,19 @@ class QnilcStrategy:
         accepted = self.safeguard.accepts(ctx, response, step)                                    # 4. safeguard
         self._learn_model(state, RecordDifference(request.drive, state.drive), pair)              # 5. learn: eq 19
         if not accepted:
-            self.safeguard.after_rejection(state, step, hindsight)
+            if self.safeguard.after_rejection(state, step, hindsight):
+                step.fallback = True
+                if step.shaped:
+                    # the classical fallback steps along Z e of the error as measured: a shaped direction
+                    # that its own gains could not make descend is not the one to halve
+                    step.direction = self._direction(ctx, state, ShapedError(ctx.error(state.response)))
+                    step.shaped = ""
+            elif step.fallback and step.classical:
+                step.classical = step.fallback = False     # a classical step rejected: the next one is shaped again
             return Outcome("rejected")
         gain = float(np.mean(np.abs(step.equiv)))
         step.prior = self._next_gains(step, hindsight, coherence)
+        step.classical = step.fallback
         for shaper in self.shapers:
             shaper.learn(pair, ctx, state)
         state.drive, state.response, state.iteration = request.drive, response, request.iteration

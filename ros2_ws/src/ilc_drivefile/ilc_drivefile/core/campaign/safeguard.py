@@ -64,18 +64,20 @@ class Safeguard:
         """Whether the step that gave ``response`` is accepted: it did not increase the total error."""
         return not self.opt.enabled or ctx.total_error(response) <= step.err_old
 
-    def after_rejection(self, state: CampaignState, step: StepMemory, hindsight: np.ndarray) -> None:
-        """Set the gains of the next play of the rejected step, or finish the campaign (module docstring)."""
+    def after_rejection(self, state: CampaignState, step: StepMemory, hindsight: np.ndarray) -> bool:
+        """Set the gains of the next play of the rejected step, or finish the campaign (module
+        docstring). True when the next play is the classical fallback step (its direction is then
+        Z e of the error as measured, without the shapers')."""
         assert step.gains is not None and step.equiv is not None
         usable = bool(np.any(positive(hindsight)))
         if usable and (step.attempts == 1 or (not self.opt.backtrack and step.attempts < MAX_PLAYS_PER_STEP)):
             step.equiv = step.equiv * hindsight / np.where(positive(step.gains), step.gains, 1.0)
             step.gains = hindsight
-            return
+            return False
         if not self.opt.backtrack:
             step.pending = ""
             state.finish("safeguard: the rejected steps all increased the error")
-            return
+            return False
         fallback = self.gains.fallback(step.gains) if np.iscomplexobj(step.gains) else None
         if step.halvings >= self.opt.max_halvings:
             step.pending = ""
@@ -83,9 +85,10 @@ class Safeguard:
                     if fallback is not None and step.halvings > 0
                     else f"the step along Z e, halved {step.halvings} times")
             state.finish(f"no descent: {what}, still increased the error")
-            return
+            return False
         step.halvings += 1
         if step.halvings == 1 and fallback is not None:
             step.gains, step.equiv = fallback, step.equiv - step.gains + fallback   # the classical step, phases dropped
-            return
+            return True
         step.gains, step.equiv = 0.5 * step.gains, 0.5 * step.equiv
+        return False

@@ -33,6 +33,8 @@ class StepMemory:
     e0_total: float = 0.0                      # total error of the initial playout
     planned: bool = False                      # the step in progress is the planned first one (along Z r)
     shaped: str = ""                           # the error shapers that scaled this step's error, comma-separated
+    fallback: bool = False                     # the step in progress plays the classical fallback
+    classical: bool = False                    # the last accepted step was the classical fallback: so is the next
 
     def shaped_by(self, name: str) -> bool:
         """Whether the error shaper ``name`` scaled the step in progress's error."""
