@@ -190,6 +190,20 @@ class LimitGuard:
         spec = inband_spectrum(x, f_rec.size)
         return record_from_lines(interpolated_matvec(f_frf, self._frf[which], f_rec, spec), x.shape[0])
 
+    def _prediction_inside(self, kept: np.ndarray, step: "np.ndarray | RecordDifference",
+                           response_now: Optional[np.ndarray]) -> bool:
+        """Whether y_k + G delta, moved outwards by the margin (:func:`_worst`), is inside ``kept``:
+        made a response channel at a time (no record-sized prediction when it is)."""
+        assert self._frf is not None
+        f_frf, f_rec = self._frf[0], self._frf[3]
+        lines = interpolated_matvec(f_frf, self._frf[1], f_rec, inband_spectrum(step, f_rec.size))
+        for c in range(lines.shape[1]):
+            predicted = record_from_lines(lines[:, c:c + 1], step.shape[0])
+            now = None if response_now is None else response_now[:, c:c + 1]
+            if not within(kept[c:c + 1], _worst(predicted, now)):
+                return False
+        return True
+
     def predicted_step(self, step: "np.ndarray | RecordDifference") -> np.ndarray:
         """G delta for a drive step delta (samples x drives)."""
         return self._through(1, step)
@@ -206,9 +220,10 @@ class LimitGuard:
             assert self.response_limits is not None
             kept = self.response_limits
             for attempt in range(RESPONSE_PASSES):
-                y = _worst(self.predicted_step(RecordDifference(u, drive_now)), response_now)
-                if within(kept, y):
+                step = RecordDifference(u, drive_now)
+                if self._prediction_inside(kept, step, response_now):   # a channel at a time
                     break
+                y = _worst(self.predicted_step(step), response_now)
                 projected, counts = project_channels(y, kept, taper, kernel)
                 if attempt == 0:
                     samples["response"] = counts

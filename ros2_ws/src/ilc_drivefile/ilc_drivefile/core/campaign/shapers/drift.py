@@ -102,20 +102,23 @@ def drift_rates(error_lines: np.ndarray, target_lines: np.ndarray, change_lines:
     """
     lines = min(error_lines.shape[0], change_lines.shape[0], np.asarray(band_index).shape[0])
     bands = np.asarray(band_index)[:lines]
-    e, dy = error_lines[:lines], change_lines[:lines]
-    y = target_lines[:lines] - e
-    num = np.zeros(e.shape[1])
-    den = np.zeros(e.shape[1])
-    for b in range(int(bands.max(initial=-1)) + 1):
-        sel = bands == b
-        eb, yb, db = e[sel], y[sel], dy[sel]
-        ee = np.einsum("lc,lc->c", eb.conj(), eb).real
-        safe = np.where(ee > 0, ee, 1.0)
-        y_perp = yb - eb * (np.einsum("lc,lc->c", eb.conj(), yb) / safe)[None, :]
-        d_perp = db - eb * (np.einsum("lc,lc->c", eb.conj(), db) / safe)[None, :]
-        num += np.einsum("lc,lc->c", y_perp.conj(), d_perp).real
-        den += np.einsum("lc,lc->c", y_perp.conj(), y_perp).real
-    power = np.einsum("lc,lc->c", target_lines[:lines].conj(), target_lines[:lines]).real
+    masks = [bands == b for b in range(int(bands.max(initial=-1)) + 1)]
+    channels = error_lines.shape[1]
+    num, den, power = np.zeros(channels), np.zeros(channels), np.zeros(channels)
+    for c in range(channels):              # a channel at a time: no record-of-lines temporaries
+        e, dy, r = error_lines[:lines, c], change_lines[:lines, c], target_lines[:lines, c]
+        y = r - e
+        for sel in masks:
+            eb, yb, db = e[sel], y[sel], dy[sel]
+            ee = float(np.vdot(eb, eb).real)
+            if ee > 0:
+                y_perp = yb - eb * (np.vdot(eb, yb) / ee)
+                d_perp = db - eb * (np.vdot(eb, db) / ee)
+            else:
+                y_perp, d_perp = yb, db
+            num[c] += float(np.vdot(y_perp, d_perp).real)
+            den[c] += float(np.vdot(y_perp, y_perp).real)
+        power[c] = float(np.vdot(r, r).real)
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0), den / np.where(power > 0, power, 1.0)
 
 
