@@ -183,22 +183,24 @@ class LimitGuard:
         self._frf = (estimate.freqs[inband], np.ascontiguousarray(estimate.frf[inband]),
                      np.ascontiguousarray(z[inband]), freqs[:stored])
 
+    def _lines_through(self, which: int, x: "np.ndarray | RecordDifference") -> np.ndarray:
+        """G x (``which`` 1) or Z x (2) on the record's lines up to the band's edge: V(f) FFT(x)."""
+        assert self._frf is not None
+        f_frf, f_rec = self._frf[0], self._frf[3]
+        return interpolated_matvec(f_frf, self._frf[which], f_rec, inband_spectrum(x, f_rec.size))
+
     def _through(self, which: int, x: "np.ndarray | RecordDifference") -> np.ndarray:
         """G x (``which`` 1) or Z x (2) on the record lines: IFFT(V(f) FFT(x))."""
-        assert self._frf is not None
-        f_frf, f_rec = self._frf[0], self._frf[3]
-        spec = inband_spectrum(x, f_rec.size)
-        return record_from_lines(interpolated_matvec(f_frf, self._frf[which], f_rec, spec), x.shape[0])
+        return record_from_lines(self._lines_through(which, x), x.shape[0])
 
-    def _prediction_inside(self, kept: np.ndarray, step: "np.ndarray | RecordDifference",
+    @staticmethod
+    def _prediction_inside(kept: np.ndarray, lines: np.ndarray, num_samples: int,
                            response_now: Optional[np.ndarray]) -> bool:
-        """Whether y_k + G delta, moved outwards by the margin (:func:`_worst`), is inside ``kept``:
-        made a response channel at a time (no record-sized prediction when it is)."""
-        assert self._frf is not None
-        f_frf, f_rec = self._frf[0], self._frf[3]
-        lines = interpolated_matvec(f_frf, self._frf[1], f_rec, inband_spectrum(step, f_rec.size))
+        """Whether y_k + G delta (G delta given on its ``lines``), moved outwards by the margin
+        (:func:`_worst`), is inside ``kept``: made a response channel at a time (no record-sized
+        prediction when it is)."""
         for c in range(lines.shape[1]):
-            predicted = record_from_lines(lines[:, c:c + 1], step.shape[0])
+            predicted = record_from_lines(lines[:, c:c + 1], num_samples)
             now = None if response_now is None else response_now[:, c:c + 1]
             if not within(kept[c:c + 1], _worst(predicted, now)):
                 return False
@@ -220,10 +222,11 @@ class LimitGuard:
             assert self.response_limits is not None
             kept = self.response_limits
             for attempt in range(RESPONSE_PASSES):
-                step = RecordDifference(u, drive_now)
-                if self._prediction_inside(kept, step, response_now):   # a channel at a time
+                lines = self._lines_through(1, RecordDifference(u, drive_now))        # G delta, once
+                if self._prediction_inside(kept, lines, u.shape[0], response_now):    # a channel at a time
                     break
-                y = _worst(self.predicted_step(step), response_now)
+                y = _worst(record_from_lines(lines, u.shape[0]), response_now)
+                del lines
                 projected, counts = project_channels(y, kept, taper, kernel)
                 if attempt == 0:
                     samples["response"] = counts
