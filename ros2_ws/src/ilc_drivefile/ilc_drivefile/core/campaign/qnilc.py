@@ -115,6 +115,9 @@ class QnilcStrategy:
         step.classical = step.fallback
         for shaper in self.shapers:
             shaper.learn(pair, ctx, state)
+        tangent = pair.notes.get("tangent_scale")
+        if tangent is not None and step.prior is not None and np.size(step.prior) == np.size(tangent):
+            step.prior = step.prior * np.reshape(tangent, np.shape(step.prior))      # the gate: chord to tangent
         state.drive, state.response, state.iteration = request.drive, response, request.iteration
         step.pending, step.direction = "", None
         return Outcome("iteration", accepted=True, gain=gain)

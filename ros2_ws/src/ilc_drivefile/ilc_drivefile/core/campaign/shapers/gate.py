@@ -10,6 +10,12 @@ ratios vary without any time variation) the index is at the noise (0.5-3 %), on 
 suspension and vehicle rig 14-44 % in the worst channel. The shapers that need a nonlinear rig
 (window, channel and band channel gains) read the verdict from the pair (``pair.notes["nonlinear"]``).
 A campaign started from a given drive has no planned first step: it is never called nonlinear.
+
+On a rig it calls nonlinear the gate also moves the second step's gains from the first pair's
+chord to the tangent (:func:`chord_to_tangent`): the first pair's hindsight gains see the rig's
+secant from 10 % to full level, the second step acts about full level, where a stiffening rig
+answers more (on the envelope's hardening and bump rigs the second step's error fell by 13-50 %).
+The scale per band is left on the pair (``pair.notes["tangent_scale"]``) for the step's gains.
 """
 from __future__ import annotations
 
@@ -18,7 +24,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..checks import check, finite
+from ..checks import check, finite, fraction_range
 from ..context import CampaignContext
 from ..pair import Pair
 from ..state import CampaignState
@@ -27,15 +33,27 @@ from .base import Shaper, ShaperOptions
 
 @dataclass(frozen=True)
 class NonlinearityGateOptions(ShaperOptions):
-    """``threshold``: the least index (0..1) in some response channel for the rig to count as nonlinear."""
+    """The gate's options.
+
+    Parameters
+    ----------
+    threshold : float
+        The least index (0..1) in some response channel for the rig to count as nonlinear.
+    tangent_range : tuple of float
+        (lo, hi), 0 < lo <= 1 <= hi: the range of the chord-to-tangent scale of the second
+        step's gains on a nonlinear rig (:func:`chord_to_tangent`); (1, 1) leaves them as measured.
+    """
 
     threshold: float = 0.1
+    tangent_range: tuple[float, float] = (0.5, 1.25)
 
     part = "nonlinearity-gate"
     requires = ("band-gains", "initial-estimate")
 
     def __post_init__(self) -> None:
         check(f"qnilc.{self.part}.threshold", finite(self.threshold) and 0 <= self.threshold <= 1, self.threshold)
+        object.__setattr__(self, "tangent_range", fraction_range(f"qnilc.{self.part}.tangent_range",
+                                                                 self.tangent_range, around_one=True))
 
 
 @dataclass
@@ -53,6 +71,13 @@ class NonlinearityGate(Shaper):
         if pair.planned and self.gains.lines > 0:
             mem.index = self._index(pair)
         pair.notes["nonlinear"] = mem.index is not None and float(np.max(mem.index)) >= self.opt.threshold
+        if pair.planned and pair.notes["nonlinear"] and pair.played is not None and self.opt.tangent_range != (1.0, 1.0):
+            assert self.gains.band_index is not None
+            initial = pair.target_lines() - pair.error_lines()
+            lo, hi = self.opt.tangent_range
+            pair.notes["tangent_scale"] = chord_to_tangent(
+                initial, initial + pair.change_lines(), self.gains.band_index, ctx.weights,
+                np.abs(np.ravel(pair.played) + ctx.initial_level), ctx.initial_level, lo=lo, hi=hi)
         if mem.index is not None:
             pair.notes["nonlinearity_index"] = float(np.max(mem.index))
 
@@ -128,3 +153,63 @@ def nonlinearity_index(initial_lines: np.ndarray, first_lines: np.ndarray, band_
             explained = np.where(ok, both, np.maximum(explained, alone))
         residual += power1 - explained
     return np.where(total > 0, np.sqrt(np.maximum(residual, 0.0) / np.where(total > 0, total, 1.0)), 0.0)
+
+
+def chord_to_tangent(initial_lines: np.ndarray, first_lines: np.ndarray, band_index: np.ndarray,
+                     weights: np.ndarray, level: np.ndarray, initial_level: float, *,
+                     lo: float, hi: float) -> np.ndarray:
+    """Per gain band, the scale that moves a step's gain from the first pair's secant to the tangent.
+
+    The initial playout drives at ``initial_level`` x Z r, the first step at ``level`` x Z r
+    (per band), so per band the rig's chord gain from rest at the two levels is measured:
+    c(x) = Re <Y, Y0> / <Y0, Y0> / (x / x0) relative to c(x0) = 1, pooled over the channels
+    with the weights w_c^2. A symmetric stiffening (or softening) has a chord that grows with
+    the square of the level to first order, c(x) = c0 + a x^2; its tangent at the level X is
+    then t = c0 + 3 a X^2 = c(X) + 2 a X^2 (an identity of the quadratic chord), while the
+    first pair's hindsight gain is the inverse of the secant s = (X c(X) - x0) / (X - x0)
+    between the two playouts. The next step acts about X: its gain is scaled by s / t,
+    clipped to [``lo``, ``hi``]; 1 on a linear rig (c(X) = 1) and where X <= x0.
+
+    Parameters
+    ----------
+    initial_lines, first_lines : ndarray
+        Y0 and Y1, the spectra (lines x channels) of the initial playout's and the first step's responses.
+    band_index : ndarray
+        The band of each line (-1: none), as the band gains use.
+    weights : ndarray
+        The channels' weights w_c.
+    level : ndarray
+        |alpha_b|, the first step's level along Z r per band (a scalar broadcasts).
+    initial_level : float
+        x0, the initial playout's level.
+    lo, hi : float
+        The range of the scale, 0 < lo <= 1 <= hi.
+
+    Returns
+    -------
+    ndarray
+        Bands, in [``lo``, ``hi``].
+    """
+    lines = min(initial_lines.shape[0], first_lines.shape[0], np.asarray(band_index).shape[0])
+    bands = np.asarray(band_index)[:lines]
+    nb = int(bands.max(initial=-1)) + 1
+    w2 = np.asarray(weights, dtype=np.float64) ** 2
+    y0, y1 = initial_lines[:lines], first_lines[:lines]
+    cross, power = np.zeros(nb), np.zeros(nb)
+    for b in range(nb):
+        sel = bands == b
+        cross[b] = np.einsum("lc,lc->c", y0[sel].conj(), y1[sel]).real @ w2
+        power[b] = np.einsum("lc,lc->c", y0[sel].conj(), y0[sel]).real @ w2
+    x0 = float(initial_level)
+    big = np.broadcast_to(np.asarray(level, dtype=np.float64), (nb,))
+    scale = np.ones(nb)
+    ok = (power > 0) & (big > x0 * (1.0 + 1e-9)) & (x0 > 0)
+    if not np.any(ok):
+        return scale
+    chord = np.where(ok, cross / np.where(power > 0, power, 1.0) * x0 / np.where(ok, big, 1.0), 1.0)
+    quad = (chord - 1.0) / np.where(ok, big ** 2 - x0 ** 2, 1.0)
+    secant = (big * chord - x0) / np.where(ok, big - x0, 1.0)
+    tangent = chord + 2.0 * quad * big ** 2
+    good = ok & (secant > 0) & (tangent > 0)
+    scale[good] = np.clip(secant[good] / tangent[good], lo, hi)
+    return scale
