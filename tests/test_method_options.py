@@ -23,6 +23,7 @@ DEFAULT = QNILC_PRESETS[DEFAULT_PRESET]
     (lambda: WindowGainOptions(first_range=(0.5, 0.9)), "qnilc.window-gains.first_range"),
     (lambda: NonlinearityGateOptions(threshold=1.5), "qnilc.nonlinearity-gate.threshold"),
     (lambda: NonlinearityGateOptions(threshold=float("nan")), "qnilc.nonlinearity-gate.threshold"),
+    (lambda: NonlinearityGateOptions(tangent_range=(1.1, 1.25)), "qnilc.nonlinearity-gate.tangent_range"),
     (lambda: ChannelGainOptions(range=(0.5, 0.8)), "qnilc.channel-gains.range"),
     (lambda: ChannelGainOptions(coherence=1.2), "qnilc.channel-gains.coherence"),
     (lambda: BandChannelGainOptions(range=(-1.0, 2.0)), "qnilc.band-channel-gains.range"),

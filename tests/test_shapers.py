@@ -12,7 +12,7 @@ import pytest
 from ilc_drivefile.core.campaign.shapers import ChannelGainOptions, WindowGainOptions
 from ilc_drivefile.core.campaign.shapers.channelgains import channel_gains
 from ilc_drivefile.core.campaign.shapers.contact import contact_scale
-from ilc_drivefile.core.campaign.shapers.gate import nonlinearity_index
+from ilc_drivefile.core.campaign.shapers.gate import chord_to_tangent, nonlinearity_index
 from ilc_drivefile.core.campaign.shapers.windowgains import window_gains
 from ilc_drivefile.core.ilc import apply_lines, scale_bands
 from ilc_drivefile.core.initialshape import noise_power_per_line, shape_error_lines
@@ -339,3 +339,28 @@ def test_the_nonlinearity_index_takes_the_shape_correction_as_a_second_regressor
     y1 = y0 * 8.0 * np.exp(0.2j) + 0.4 * es
     assert nonlinearity_index(y0, y1, bands, es)[0] < 1e-9
     assert nonlinearity_index(y0, y1, bands)[0] > 0.02
+
+
+def test_chord_to_tangent_is_one_on_a_linear_rig_and_the_quadratic_chords_secant_over_tangent():
+    """Per band the chord c(x) = 1 + a (x^2 - x0^2) measured at x0 and X gives s / t, with
+    s = (X c(X) - x0) / (X - x0) and t = c(X) + 2 a X^2; a linear rig (any complex multiple
+    per band that is the level ratio) gives 1, and a step no larger than the initial one 1."""
+    rng = np.random.default_rng(7)
+    bands = _bands()
+    lines = int(np.flatnonzero(bands >= 0)[-1]) + 1
+    nb = int(bands.max()) + 1
+    y0 = np.fft.rfft(_in_band(rng, m=2), axis=0)[:lines]
+    x0, big = 0.1, np.linspace(0.8, 1.1, nb)
+    weights = np.array([1.0, 2.0])
+    per_line = big[bands[:lines]][:, None] / x0
+    linear = chord_to_tangent(y0, y0 * per_line, bands, weights, big, x0, lo=0.5, hi=1.25)
+    assert np.allclose(linear, 1.0)
+    a = 0.3
+    chord = 1.0 + a * (big ** 2 - x0 ** 2)
+    stiff = y0 * per_line * chord[bands[:lines]][:, None]
+    got = chord_to_tangent(y0, stiff, bands, weights, big, x0, lo=0.1, hi=10.0)
+    secant = (big * chord - x0) / (big - x0)
+    assert np.allclose(got, secant / (chord + 2.0 * a * big ** 2))
+    assert np.all(got < 1.0)
+    assert np.allclose(chord_to_tangent(y0, stiff, bands, weights, big, x0, lo=0.9, hi=1.0), np.maximum(got, 0.9))
+    assert np.allclose(chord_to_tangent(y0, stiff, bands, weights, np.full(nb, x0), x0, lo=0.5, hi=1.25), 1.0)

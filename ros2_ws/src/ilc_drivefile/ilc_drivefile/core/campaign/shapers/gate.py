@@ -42,10 +42,12 @@ class NonlinearityGateOptions(ShaperOptions):
     tangent_range : tuple of float
         (lo, hi), 0 < lo <= 1 <= hi: the range of the chord-to-tangent scale of the second
         step's gains on a nonlinear rig (:func:`chord_to_tangent`); (1, 1) leaves them as measured.
+        The default never raises a gain: on a softening rig the quadratic chord's tangent is an
+        extrapolation that overshot (soft bushings: 6 playouts with hi 1.25 against 5).
     """
 
     threshold: float = 0.1
-    tangent_range: tuple[float, float] = (0.5, 1.25)
+    tangent_range: tuple[float, float] = (0.5, 1.0)
 
     part = "nonlinearity-gate"
     requires = ("band-gains", "initial-estimate")
