@@ -109,25 +109,25 @@ def _limited_and_by_hand(case: EnvelopeCase, iterations: int = 8):
 
 def test_binding_drive_limits_on_a_linear_rig_leave_no_channel_worse_than_clipping_by_hand():
     """Limits that bind on 0.5 % of the converged drive's samples on two of three channels of a
-    linear rig: every drive played is inside, and every channel's final error is no more than that
-    of the unconstrained converged drive clipped to the limits (on a linear rig the projected
-    campaign's fixed point is that drive: Z e = 0 wherever no limit binds). The window and channel
-    gains, measured on projected steps, shape a direction that does not descend here: the classical
-    fallback along the error as measured does, and the steps stay classical (before, the default
-    stopped after one iteration at 6.043 % in channel 2 against the clipped drive's 6.026 %)."""
+    linear rig: every drive played is inside, and every channel's final error is below that of the
+    unconstrained converged drive clipped to the limits by hand. The free channel, whose drive never
+    reaches a limit, converges as if none bound (its drive does not take the limited responses'
+    error, core/campaign/limitedchannels.py): measured 0.28 % against the clipped drive's 3.44 %
+    (before, the projected campaign's fixed point Z e = 0 off the limits left it at 3.41 %)."""
     res, _, by_hand = _limited_and_by_hand(_case(limit_share=0.005, limited_channels=0.67))
     final = res.iterations[-1].rms_error_pct
-    assert np.all(final <= by_hand + 1e-3), (final, by_hand)
-    rejected = res.playouts["rejected"]
-    assert rejected <= 4 < res.playouts["iteration"], res.playouts      # classical steps, one playout each
+    assert np.all(final <= by_hand), (final, by_hand)
+    free = int(np.argmin(by_hand))
+    assert final[free] < 0.25 * by_hand[free], (final, by_hand)
     assert res.limits is not None and res.limits["binding"]
 
 
 def test_binding_drive_limits_on_a_hardening_rig_leave_no_more_total_error_than_clipping_by_hand():
     """The same limits on a hardening rig: every drive played is inside, and the final error, in
-    eq 10's relative norm over the channels, is within 1 % of the clipped drive's (measured
-    0.4 % above it: with a level-dependent gain, Z e = 0 off the limits is not exactly the clipped
-    drive; a channel can be a few per cent of itself worse, docs/method.md)."""
+    eq 10's relative norm over the channels, is within 1 % of the clipped drive's (measured: every
+    channel below it, 0.51 / 7.73 / 36.15 % against 4.12 / 8.03 / 36.50 %; with a level-dependent
+    gain a limited channel's own fixed point can be a few per cent of itself above the clipped
+    drive's, docs/method.md)."""
     res, ctx, by_hand = _limited_and_by_hand(_case(limit_share=0.005, limited_channels=0.67,
                                                    nonlinear="hardening", nonlinear_strength=0.2))
     final = res.iterations[-1].rms_error_pct

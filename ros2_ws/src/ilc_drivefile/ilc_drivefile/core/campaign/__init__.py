@@ -19,6 +19,7 @@ The data flow of one campaign, module by module:
 * :mod:`.gainrules` — the step gain rule (one real gain, or a complex gain per band);
 * :mod:`.safeguard` — rejecting a step that increased the error, replay and backtracking;
 * :mod:`.limits` — keeping every drive inside the rig's limits;
+* :mod:`.limitedchannels` — where drive limits bind, steps whose free drives leave the limited responses alone;
 * :mod:`.driveends` — every drive played starts and ends at exactly zero;
 * :mod:`.signoff` — the sign-off criteria (per-channel tolerance, damage and peak ratio bands);
 * :mod:`.state` — the one explicit campaign state; :mod:`.checkpoint` — its file;

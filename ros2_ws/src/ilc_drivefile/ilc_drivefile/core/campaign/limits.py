@@ -32,6 +32,7 @@ import numpy as np
 from ..frf import FrfEstimate, impedance, interpolated_matvec
 from ..ilc import RecordDifference
 from ..spectra import inband_spectrum, record_from_lines
+from .limitedchannels import free_share
 
 #: limits are met with this relative margin, so rounding never lands a sample on the wrong side
 LIMIT_MARGIN = 1e-6
@@ -205,6 +206,17 @@ class LimitGuard:
             if not within(kept[c:c + 1], _worst(predicted, now)):
                 return False
         return True
+
+    @property
+    def has_frf(self) -> bool:
+        return self._frf is not None
+
+    def free_share(self, limited: np.ndarray, response: np.ndarray) -> np.ndarray:
+        """Per response channel, the free drives' share of a step's answer
+        (:func:`~.limitedchannels.free_share` on this guard's G and Z)."""
+        assert self._frf is not None
+        f_frf, g, z, f_rec = self._frf
+        return free_share(g, z, f_frf, f_rec, response, limited)
 
     def predicted_step(self, step: "np.ndarray | RecordDifference") -> np.ndarray:
         """G delta for a drive step delta (samples x drives)."""

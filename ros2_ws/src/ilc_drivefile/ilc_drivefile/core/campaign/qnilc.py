@@ -29,6 +29,7 @@ from ..ilc import RecordDifference
 from ..stepgains import clip_gains, positive
 from .context import CampaignContext
 from .gainrules import make_gain_rule
+from .limitedchannels import blocked_direction, limited_channels_memory
 from .pair import FirstStep, Pair, ShapedError
 from .qnilcoptions import Estimating, QnilcOptions, StepMode
 from .safeguard import Safeguard
@@ -161,11 +162,13 @@ class QnilcStrategy:
             shaper.memory(state)
 
     def _direction(self, ctx: CampaignContext, state: CampaignState, error: ShapedError) -> np.ndarray:
-        """d = Z e (eqs 13-14) of the shaped error, tapered."""
-        assert state.impedance is not None
-        if error.band_scale is None:
-            return state.impedance.apply(error.samples) * ctx.taper[:, None]
-        return state.impedance.apply(error.samples, error.band_scale) * ctx.taper[:, None]
+        """d = Z e (eqs 13-14) of the shaped error, tapered; where drive limits bind, the free drives'
+        part without the limited responses' error (:mod:`.limitedchannels`)."""
+        z = state.impedance
+        assert z is not None
+        scale = error.band_scale
+        apply = z.apply if scale is None else (lambda x: z.apply(x, scale))
+        return blocked_direction(apply, error.samples, limited_channels_memory(state)) * ctx.taper[:, None]
 
     def _learn_model(self, state: CampaignState, drive_step: "np.ndarray | RecordDifference",
                      pair: Optional[Pair], response: Optional[np.ndarray] = None) -> None:

@@ -20,6 +20,8 @@ from .context import CampaignContext, make_context
 from .driveends import zero_ends
 from .identify import (campaign_impedance, check_noise_within_limits, drive_channel_count, estimate_from_playout,
                        identification_noise, identification_rms)
+from .limitedchannels import (FREE_SHARE, SLOT as LIMITED_SLOT, LimitedChannelsMemory, drives_at_limits,
+                              limited_channels_memory)
 from .limits import LimitGuard, LimitScale, at_limit_windows, band_kernel, flank_samples
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
@@ -36,7 +38,8 @@ MIN_LIMIT_SCALE = 0.02
 
 def memory_types(config: CampaignConfig) -> dict[str, type]:
     """The memory slots the strategy of ``config`` keeps (slot name -> its dataclass; none for classical)."""
-    return QnilcStrategy.memory_types(config.qnilc) if config.method == "qnilc" else {}
+    own = QnilcStrategy.memory_types(config.qnilc) if config.method == "qnilc" else {}
+    return {**own, LIMITED_SLOT: LimitedChannelsMemory}
 
 
 def make_strategy(config: CampaignConfig, ctx: CampaignContext) -> UpdateStrategy:
@@ -172,8 +175,8 @@ class CampaignRunner:
         None: a step a predicted response limit scales to nothing)."""
         st, ctx = self.state, self.ctx
         now = st.drive if st.drive is not None else np.zeros_like(request.drive)
-        if st.estimate is not None and self.guard.needs_estimate:
-            self.guard.use_estimate(st.estimate, ctx.sample_rate, ctx.num_samples, self.cfg.band, self.cfg.rcond)
+        if self.guard.needs_estimate:
+            self._guard_frf()
         proj = self.guard.project(now, request.drive, st.response, ctx.taper, self.kernel)
         lim = proj.limit
         if not lim.limited:
@@ -189,6 +192,31 @@ class CampaignRunner:
             return None
         projected = replace(request, drive=proj.drive)
         return projected if lim.scale >= 1.0 else self.strategy.rescale(ctx, st, projected, lim.scale)
+
+    def _guard_frf(self) -> None:
+        """Give the limit guard G and Z of the identification (once)."""
+        st, ctx = self.state, self.ctx
+        if st.estimate is not None and not self.guard.has_frf:
+            self.guard.use_estimate(st.estimate, ctx.sample_rate, ctx.num_samples, self.cfg.band, self.cfg.rcond)
+
+    def _limited_channels(self) -> None:
+        """After an accepted iteration: the drives at their limits and the responses only they
+        correct, for the next steps (:mod:`.limitedchannels`)."""
+        st = self.state
+        mem = limited_channels_memory(st)
+        mem.drives = mem.responses = None
+        lim = self.guard.drive_limits
+        if lim is None or st.drive is None or st.response is None or lim.size != st.drive.shape[1]:
+            return
+        at = drives_at_limits(st.drive, lim)
+        if not at.any() or at.all():
+            return
+        self._guard_frf()
+        if not self.guard.has_frf:
+            return
+        responses = self.guard.free_share(at, st.response) < FREE_SHARE
+        if responses.any():
+            mem.drives, mem.responses = at.astype(np.float64), responses.astype(np.float64)
 
     def _channel_name(self, lim: LimitScale) -> str:
         names = getattr(self.rig, "drive_channels" if lim.kind == "drive" else "response_channels", None)
@@ -296,6 +324,7 @@ class CampaignRunner:
         pl.purpose = outcome.purpose
         self._done(pl)
         if outcome.accepted:
+            self._limited_channels()
             self._accept(req.iteration, outcome.gain)
 
     def run(self, observer: Optional[object] = None) -> CampaignResult:

@@ -14,8 +14,8 @@ from typing import Optional, Protocol
 
 import numpy as np
 
-from ..ilc import classical_update
 from .context import CampaignContext
+from .limitedchannels import blocked_direction, limited_channels_memory
 from .state import CampaignState
 
 
@@ -79,7 +79,8 @@ class ClassicalStrategy:
 
     def next_playout(self, ctx: CampaignContext, state: CampaignState) -> Optional[PlayoutRequest]:
         assert state.drive is not None and state.response is not None and state.impedance is not None
-        u = classical_update(state.drive, state.impedance, ctx.error(state.response), self.gain, ctx.taper)
+        d = blocked_direction(state.impedance.apply, ctx.error(state.response), limited_channels_memory(state))
+        u = state.drive + self.gain * d * ctx.taper[:, None]          # eq 3 (the free drives' part as in .limitedchannels)
         return PlayoutRequest("iteration", state.iteration + 1, u)
 
     def on_response(self, ctx: CampaignContext, state: CampaignState, request: PlayoutRequest,
