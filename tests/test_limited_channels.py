@@ -47,3 +47,28 @@ def test_a_response_is_limited_when_most_of_a_steps_answer_in_it_goes_through_li
 def test_a_drive_is_at_its_limit_when_its_peak_reaches_it():
     drive = np.array([[0.5, -1.0, 0.2], [0.9999, 0.3, -0.1]])
     assert drives_at_limits(drive, np.array([1.0, 1.0, 1.0])).tolist() == [True, True, False]
+
+
+def test_a_limited_campaign_resumed_from_any_checkpoint_ends_as_the_uninterrupted_one(tmp_path):
+    """The limited channels are in the checkpointed state: a campaign whose drive limits bind,
+    continued from any checkpoint, plays and ends exactly as the uninterrupted one."""
+    from conftest import Checkpoints
+    from ilc_drivefile.core.campaign import CampaignConfig, identify, load_state, run_campaign
+    from rig_sim.core.envelope import EnvelopeCase
+    case = EnvelopeCase(name="t", sample_rate=512.0, band=(0.25, 120.0), seconds=8.0, channels=3, response_unit=1000.0,
+                        drive_unit=1.0, loop_ratio=np.array([0.7, 0.9, 1.1]), loop_damping=np.array([0.5, 0.6, 0.45]),
+                        coupling=0.15, structure_seed=3, noise_pct=0.0, limit_share=0.005, limited_channels=0.67)
+    target = case.target()
+    cfg = CampaignConfig(band=case.band, max_iterations=4)
+    est = identify(case.make(0), cfg)
+    saver = Checkpoints(tmp_path, cfg)
+    whole = run_campaign(case.make(1), target, cfg, saver, estimate=est)
+    state, _, _ = load_state(saver.paths[-1])
+    slot = state.memory.slots.get("limited-channels")
+    assert slot is not None and slot["drives"] is not None and slot["responses"] is not None, slot
+    for path in saver.paths[1:-1]:
+        state, config, _ = load_state(path)
+        resumed = run_campaign(case.make(1), target, config, state=state)
+        np.testing.assert_allclose(resumed.final_drive, whole.final_drive, rtol=0, atol=1e-9)
+        assert resumed.playouts == whole.playouts, path.name
+        assert resumed.stop_reason == whole.stop_reason
