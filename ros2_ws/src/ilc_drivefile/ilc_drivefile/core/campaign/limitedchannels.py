@@ -65,6 +65,24 @@ def drives_at_limits(drive: np.ndarray, limits: np.ndarray, tolerance: float = A
     return np.max(np.abs(drive), axis=0) >= lim * (1.0 - tolerance)
 
 
+def mark_limited_channels(memory: LimitedChannelsMemory, drive: Optional[np.ndarray], response: Optional[np.ndarray],
+                          limits: Optional[np.ndarray],
+                          share: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]]) -> None:
+    """Set ``memory`` from the accepted ``drive`` and ``response``: the drives at their ``limits``
+    and the responses whose free share (``share(limited drives, response)``, :func:`free_share`)
+    is below :data:`FREE_SHARE`; cleared while no limit binds, every drive is limited, no response
+    is, or there is no FRF to say (``share`` None)."""
+    memory.drives = memory.responses = None
+    if limits is None or drive is None or response is None or share is None or limits.size != drive.shape[1]:
+        return
+    at = drives_at_limits(drive, limits)
+    if not at.any() or at.all():
+        return
+    responses = share(at, response) < FREE_SHARE
+    if responses.any():
+        memory.drives, memory.responses = at.astype(np.float64), responses.astype(np.float64)
+
+
 def free_share(frf: np.ndarray, impedance: np.ndarray, frf_freqs: np.ndarray, record_freqs: np.ndarray,
                response: np.ndarray, limited: np.ndarray) -> np.ndarray:
     """Per response channel c, the free drives' share of a step's answer: phi_c (module docstring).

@@ -20,8 +20,8 @@ from .context import CampaignContext, make_context
 from .driveends import zero_ends
 from .identify import (campaign_impedance, check_noise_within_limits, drive_channel_count, estimate_from_playout,
                        identification_noise, identification_rms)
-from .limitedchannels import (FREE_SHARE, SLOT as LIMITED_SLOT, LimitedChannelsMemory, drives_at_limits,
-                              limited_channels_memory)
+from .limitedchannels import (SLOT as LIMITED_SLOT, LimitedChannelsMemory, drives_at_limits, limited_channels_memory,
+                              mark_limited_channels)
 from .limits import LimitGuard, LimitScale, at_limit_windows, band_kernel, flank_samples
 from .playouts import Rig, RigFailure, RigPort
 from .qnilc import QnilcStrategy
@@ -181,10 +181,10 @@ class CampaignRunner:
         lim = proj.limit
         if not lim.limited:
             return request
-        name = self._channel_name(lim)
+        name = limit_channel_name(self.rig, lim)
         self.result.limited.append({"purpose": request.purpose, "iteration": int(request.iteration),
                                     "kind": lim.kind, "channel": name, "scale": float(lim.scale),
-                                    "samples": self._samples_by_name(lim)})
+                                    "samples": limit_samples_by_name(self.rig, lim)})
         self.obs.step_limited(request.purpose, request.iteration, lim, name)
         if lim.scale < MIN_LIMIT_SCALE:
             st.finish(f"limit: the {request.purpose} step of iteration {request.iteration} would cross the "
@@ -202,35 +202,11 @@ class CampaignRunner:
     def _limited_channels(self) -> None:
         """After an accepted iteration: the drives at their limits and the responses only they
         correct, for the next steps (:mod:`.limitedchannels`)."""
-        st = self.state
-        mem = limited_channels_memory(st)
-        mem.drives = mem.responses = None
-        lim = self.guard.drive_limits
-        if lim is None or st.drive is None or st.response is None or lim.size != st.drive.shape[1]:
-            return
-        at = drives_at_limits(st.drive, lim)
-        if not at.any() or at.all():
-            return
-        self._guard_frf()
-        if not self.guard.has_frf:
-            return
-        responses = self.guard.free_share(at, st.response) < FREE_SHARE
-        if responses.any():
-            mem.drives, mem.responses = at.astype(np.float64), responses.astype(np.float64)
-
-    def _channel_name(self, lim: LimitScale) -> str:
-        names = getattr(self.rig, "drive_channels" if lim.kind == "drive" else "response_channels", None)
-        if names is not None and 0 <= lim.channel < len(names):
-            return str(names[lim.channel])
-        return f"{lim.kind} channel {lim.channel + 1}"
-
-    def _samples_by_name(self, lim: LimitScale) -> dict[str, int]:
-        """Per channel name (drive and predicted response), the samples beyond its limit in the proposal."""
-        out: dict[str, int] = {}
-        for kind, counts in lim.samples.items():
-            for c, n in counts.items():
-                out[self._channel_name(replace(lim, kind=kind, channel=c))] = int(n)
-        return out
+        st, lim = self.state, self.guard.drive_limits
+        if lim is not None and st.drive is not None and lim.size == st.drive.shape[1] and drives_at_limits(st.drive, lim).any():
+            self._guard_frf()
+        mark_limited_channels(limited_channels_memory(st), st.drive, st.response, lim,
+                              self.guard.free_share if self.guard.has_frf else None)
 
     def _play(self, purpose: str, iteration: int, drive: np.ndarray) -> Playout:
         reason = self.stop()
@@ -372,6 +348,23 @@ class CampaignRunner:
             if res.limits["binding"] and not res.converged and res.failure is None:
                 res.stop_reason = f"{res.stop_reason}; {res.limits['summary']}"
         return res
+
+
+def limit_channel_name(rig: object, lim: LimitScale) -> str:
+    """The rig's name of the channel a limit bound on (drive or predicted response)."""
+    names = getattr(rig, "drive_channels" if lim.kind == "drive" else "response_channels", None)
+    if names is not None and 0 <= lim.channel < len(names):
+        return str(names[lim.channel])
+    return f"{lim.kind} channel {lim.channel + 1}"
+
+
+def limit_samples_by_name(rig: object, lim: LimitScale) -> dict[str, int]:
+    """Per channel name (drive and predicted response), the samples beyond its limit in the proposal."""
+    out: dict[str, int] = {}
+    for kind, counts in lim.samples.items():
+        for c, n in counts.items():
+            out[limit_channel_name(rig, replace(lim, kind=kind, channel=c))] = int(n)
+    return out
 
 
 def limits_report(ctx: CampaignContext, drive: np.ndarray, response: np.ndarray, drive_limits: Optional[np.ndarray],
