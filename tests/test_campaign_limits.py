@@ -85,9 +85,10 @@ def test_a_predicted_response_beyond_its_limit_scales_the_step():
 
 def test_a_limit_that_binds_on_a_few_samples_ends_no_worse_than_the_converged_drive_clipped():
     """The lateral drive limited to the 99.5 % quantile of what the converged drive needs: every
-    drive played stays inside, the campaign ends no worse in any channel than the unconstrained
-    converged drive clipped to the limit by hand, and the result names the channel and the share
-    of the error the limit holds."""
+    drive played stays inside, the campaign ends below the unconstrained converged drive clipped to
+    the limit by hand in every channel (the free ones far below: their drives do not chase the
+    limited response's error), and the result names the channel and the share of the error the
+    limit holds."""
     target, peaks = _needed_peaks()
     free = run_campaign(benign_linear_rig(noise_pct=0.0), target,
                         CampaignConfig(method="classical", gain=1.0, identification_s=16.0, nfft=256, max_iterations=3))
@@ -103,7 +104,7 @@ def test_a_limit_that_binds_on_a_few_samples_ends_no_worse_than_the_converged_dr
     assert not res.failed, res.stop_reason
     assert all(np.all(np.abs(d) <= rig.drive_limits) for _, d in obs.drives)
     final = res.iterations[-1].rms_error_pct
-    assert np.all(final <= by_hand + 0.05), (final, by_hand)
+    assert np.all(final <= by_hand), (final, by_hand)                 # measured 0.011 / 1.068 / 0.004 against 0.098 / 1.141 / 0.150
     assert res.limits["binding"] and rig.drive_channels[1] in res.limits["channels_at_limit"]
     assert obs.limited and all(lim[2] == "drive" and lim[3] == rig.drive_channels[1] for lim in obs.limited)
 
