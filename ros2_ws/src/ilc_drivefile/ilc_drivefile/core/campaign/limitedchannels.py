@@ -67,13 +67,13 @@ def drives_at_limits(drive: np.ndarray, limits: np.ndarray, tolerance: float = A
 
 def mark_limited_channels(memory: LimitedChannelsMemory, drive: Optional[np.ndarray], response: Optional[np.ndarray],
                           limits: Optional[np.ndarray],
-                          share: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]]) -> None:
+                          share: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
     """Set ``memory`` from the accepted ``drive`` and ``response``: the drives at their ``limits``
     and the responses whose free share (``share(limited drives, response)``, :func:`free_share`)
-    is below :data:`FREE_SHARE`; cleared while no limit binds, every drive is limited, no response
-    is, or there is no FRF to say (``share`` None)."""
+    is below :data:`FREE_SHARE` (``share`` is called only when some but not every drive is at its
+    limit); cleared while no limit binds, every drive is limited or no response is."""
     memory.drives = memory.responses = None
-    if limits is None or drive is None or response is None or share is None or limits.size != drive.shape[1]:
+    if limits is None or drive is None or response is None or limits.size != drive.shape[1]:
         return
     at = drives_at_limits(drive, limits)
     if not at.any() or at.all():

@@ -20,7 +20,7 @@ from .context import CampaignContext, make_context
 from .driveends import zero_ends
 from .identify import (campaign_impedance, check_noise_within_limits, drive_channel_count, estimate_from_playout,
                        identification_noise, identification_rms)
-from .limitedchannels import (SLOT as LIMITED_SLOT, LimitedChannelsMemory, drives_at_limits, limited_channels_memory,
+from .limitedchannels import (SLOT as LIMITED_SLOT, LimitedChannelsMemory, limited_channels_memory,
                               mark_limited_channels)
 from .limits import LimitGuard, LimitScale, at_limit_windows, band_kernel, flank_samples
 from .playouts import Rig, RigFailure, RigPort
@@ -202,11 +202,14 @@ class CampaignRunner:
     def _limited_channels(self) -> None:
         """After an accepted iteration: the drives at their limits and the responses only they
         correct, for the next steps (:mod:`.limitedchannels`)."""
-        st, lim = self.state, self.guard.drive_limits
-        if lim is not None and st.drive is not None and lim.size == st.drive.shape[1] and drives_at_limits(st.drive, lim).any():
-            self._guard_frf()
-        mark_limited_channels(limited_channels_memory(st), st.drive, st.response, lim,
-                              self.guard.free_share if self.guard.has_frf else None)
+        st = self.state
+        mark_limited_channels(limited_channels_memory(st), st.drive, st.response, self.guard.drive_limits,
+                              self._free_share)
+
+    def _free_share(self, limited: np.ndarray, response: np.ndarray) -> np.ndarray:
+        """The guard's free share, its FRF made on first use (no FRF: every response free)."""
+        self._guard_frf()
+        return self.guard.free_share(limited, response) if self.guard.has_frf else np.ones(response.shape[1])
 
     def _play(self, purpose: str, iteration: int, drive: np.ndarray) -> Playout:
         reason = self.stop()

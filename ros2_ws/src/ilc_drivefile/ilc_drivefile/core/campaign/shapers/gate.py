@@ -24,6 +24,7 @@ from typing import Optional
 
 import numpy as np
 
+from ...stepgains import band_sums
 from ..checks import check, finite, fraction_range
 from ..context import CampaignContext
 from ..pair import Pair
@@ -192,16 +193,10 @@ def chord_to_tangent(initial_lines: np.ndarray, first_lines: np.ndarray, band_in
     ndarray
         Bands, in [``lo``, ``hi``].
     """
-    lines = min(initial_lines.shape[0], first_lines.shape[0], np.asarray(band_index).shape[0])
-    bands = np.asarray(band_index)[:lines]
-    nb = int(bands.max(initial=-1)) + 1
     w2 = np.asarray(weights, dtype=np.float64) ** 2
-    y0, y1 = initial_lines[:lines], first_lines[:lines]
-    cross, power = np.zeros(nb), np.zeros(nb)
-    for b in range(nb):
-        sel = bands == b
-        cross[b] = np.einsum("lc,lc->c", y0[sel].conj(), y1[sel]).real @ w2
-        power[b] = np.einsum("lc,lc->c", y0[sel].conj(), y0[sel]).real @ w2
+    cross, power, _ = band_sums(first_lines, initial_lines, band_index)      # Re <Y1, Y0>_b, <Y0, Y0>_b
+    cross, power = cross @ w2, power @ w2
+    nb = cross.shape[0]
     x0 = float(initial_level)
     big = np.broadcast_to(np.asarray(level, dtype=np.float64), (nb,))
     scale = np.ones(nb)
